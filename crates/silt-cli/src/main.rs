@@ -1,11 +1,14 @@
 //! `silt`: run and check scenes.
 //!
-//! Exit codes: 0 done, 1 output could not be written, 2 bad input, 3 diverged.
+//! Exit codes: 0 done, 1 output could not be written, 2 bad input, 3 diverged, 4 interrupted
+//! (Ctrl-C or SIGTERM; a checkpoint was written and `silt run --resume DIR` continues).
 
 use clap::{Parser, Subcommand};
 use silt_runner::{RunOptions, RunStatus};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Mesh-free two-phase MPS simulation of water and sediment.
 #[derive(Parser)]
@@ -17,10 +20,16 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run a scene: VTK frames with a .pvd series, diagnostics.csv and summary.json in --out.
+    /// Run a scene: VTK frames with a .pvd series, diagnostics.csv, summary.json and a restart
+    /// checkpoint in --out. Ctrl-C or SIGTERM stops with a checkpoint; --resume continues.
     Run {
-        /// Scene file (RON), e.g. cases/dam_break.ron.
-        scene: PathBuf,
+        /// Scene file (RON), e.g. cases/dam_break.ron (not with --resume).
+        #[arg(required_unless_present = "resume", conflicts_with = "resume")]
+        scene: Option<PathBuf>,
+        /// Continue the run whose output directory (with its checkpoint.bin) is DIR; output goes
+        /// on in DIR. Only --end-time, --max-steps, --no-frames and --quiet may be given with it.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "spacing", "pressure"])]
+        resume: Option<PathBuf>,
         /// Output directory (default out/<scene name>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -62,6 +71,7 @@ enum Command {
 const EXIT_OUTPUT: u8 = 1;
 const EXIT_BAD_INPUT: u8 = 2;
 const EXIT_DIVERGED: u8 = 3;
+const EXIT_INTERRUPTED: u8 = 4;
 
 fn load(
     path: &std::path::Path,
@@ -153,31 +163,90 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Command::Run { scene: path, out, spacing, end_time, pressure, max_steps, no_frames, quiet } => {
-            let scene = match load(&path, spacing, end_time, pressure.as_deref()) {
-                Ok(s) => s,
-                Err(code) => return code,
-            };
-            let built = match build(&scene, &path) {
-                Ok(b) => b,
-                Err(code) => return code,
-            };
-            let out_dir = out.unwrap_or_else(|| PathBuf::from("out").join(&scene.name));
-            if !quiet {
-                let d = &built.derived;
-                eprintln!(
-                    "silt: {} with {} ({} fluid + {} boundary particles), to t = {} s, output in {}",
-                    scene.name,
-                    scene.method_name(),
-                    d.n_fluid,
-                    d.n_wall + d.n_dummy,
-                    scene.end_time,
-                    out_dir.display()
-                );
+        Command::Run { scene, resume, out, spacing, end_time, pressure, max_steps, no_frames, quiet } => {
+            let interrupt = Arc::new(AtomicBool::new(false));
+            {
+                let flag = interrupt.clone();
+                // Without a handler Ctrl-C still ends the run, only without a checkpoint.
+                // A second Ctrl-C ends at once, for a step that takes too long.
+                let handler = move || {
+                    if flag.swap(true, Ordering::Relaxed) {
+                        std::process::exit(130);
+                    }
+                };
+                if let Err(e) = ctrlc::set_handler(handler) {
+                    eprintln!("warning: Ctrl-C will not write a checkpoint: {e}");
+                }
             }
-            let options =
-                RunOptions { out_dir: out_dir.clone(), progress: !quiet, max_steps, write_frames: !no_frames };
-            match silt_runner::run(&scene, &path, built.simulation, built.derived, &options) {
+            let options = |out_dir: PathBuf| RunOptions {
+                progress: !quiet,
+                max_steps,
+                write_frames: !no_frames,
+                interrupt: Some(interrupt.clone()),
+                ..RunOptions::new(out_dir)
+            };
+            let (outcome, out_dir) = if let Some(dir) = resume {
+                let mut checkpoint = match silt_runner::checkpoint::read(&dir) {
+                    Ok(c) => c,
+                    Err(e) => {
+                        eprintln!("error: --resume {}: {e}", dir.display());
+                        return ExitCode::from(EXIT_BAD_INPUT);
+                    }
+                };
+                if let Some(t) = end_time {
+                    checkpoint.scene.end_time = t;
+                    if let Err(e) = checkpoint.scene.validate() {
+                        eprintln!("error: command-line override: field `{}`: {}", e.field, e.message);
+                        return ExitCode::from(EXIT_BAD_INPUT);
+                    }
+                }
+                let path = checkpoint.scene_file.clone();
+                let mut built = match build(&checkpoint.scene, &path) {
+                    Ok(b) => b,
+                    Err(code) => return code,
+                };
+                if let Err(e) = built.simulation.restore(checkpoint.state.clone()) {
+                    eprintln!("error: --resume {}: {e}", dir.display());
+                    return ExitCode::from(EXIT_BAD_INPUT);
+                }
+                if !quiet {
+                    eprintln!(
+                        "silt: resuming {} with {} at t = {:.6} s (step {}), to t = {} s, output in {}",
+                        checkpoint.scene.name,
+                        checkpoint.scene.method_name(),
+                        checkpoint.state.time,
+                        checkpoint.state.step,
+                        checkpoint.scene.end_time,
+                        dir.display()
+                    );
+                }
+                (silt_runner::resume(checkpoint, built.simulation, built.derived, &options(dir.clone())), dir)
+            } else {
+                let Some(path) = scene else { return ExitCode::from(EXIT_BAD_INPUT) };
+                let scene = match load(&path, spacing, end_time, pressure.as_deref()) {
+                    Ok(s) => s,
+                    Err(code) => return code,
+                };
+                let built = match build(&scene, &path) {
+                    Ok(b) => b,
+                    Err(code) => return code,
+                };
+                let out_dir = out.unwrap_or_else(|| PathBuf::from("out").join(&scene.name));
+                if !quiet {
+                    let d = &built.derived;
+                    eprintln!(
+                        "silt: {} with {} ({} fluid + {} boundary particles), to t = {} s, output in {}",
+                        scene.name,
+                        scene.method_name(),
+                        d.n_fluid,
+                        d.n_wall + d.n_dummy,
+                        scene.end_time,
+                        out_dir.display()
+                    );
+                }
+                (silt_runner::run(&scene, &path, built.simulation, built.derived, &options(out_dir.clone())), out_dir)
+            };
+            match outcome {
                 Ok(outcome) => {
                     let s = &outcome.summary;
                     match s.status {
@@ -194,6 +263,15 @@ fn main() -> ExitCode {
                             }
                             ExitCode::SUCCESS
                         }
+                        RunStatus::Interrupted => {
+                            eprintln!(
+                                "silt: interrupted at t = {:.6} s (step {}); checkpoint written: continue with\n      silt run --resume {}",
+                                s.simulated_time,
+                                s.n_steps,
+                                out_dir.display()
+                            );
+                            ExitCode::from(EXIT_INTERRUPTED)
+                        }
                         RunStatus::Diverged => {
                             if let Some(d) = &s.diagnosis {
                                 eprintln!("error: {d}");
@@ -202,7 +280,7 @@ fn main() -> ExitCode {
                                 }
                             }
                             eprintln!(
-                                "       kept {} frames; the last good state (t = {:.6} s) is in {}",
+                                "       kept {} frames; the last good state (t = {:.6} s) is in {} and in its checkpoint",
                                 s.n_frames,
                                 s.simulated_time,
                                 out_dir.join("last_good.vtu").display()

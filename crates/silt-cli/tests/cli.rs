@@ -143,3 +143,122 @@ fn frames_are_bit_identical_with_one_and_two_threads_and_across_runs() {
     assert!(one == two, "1 and 2 threads differ");
     assert!(two == again, "two runs with 2 threads differ");
 }
+
+/// Every output file of a run directory but the summary (wall times) and the checkpoint.
+fn outputs(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy();
+            !name.starts_with("summary") && !name.starts_with("checkpoint")
+        })
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap()))
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn a_run_stopped_by_sigterm_or_killed_resumes_to_bit_identical_output() {
+    // The two-phase landslide (μ(I), effective pressure, implicit viscosity), coarse, 0.3 s of
+    // about 2,100 WC steps: several seconds, so that the signals arrive mid-run.
+    let dir = tempfile::tempdir().unwrap();
+    let common = ["--spacing", "0.04", "--end-time", "0.3", "-q", "--out"];
+    let start = |scene: &str, out_dir: &Path, threads: &str| {
+        Command::new(env!("CARGO_BIN_EXE_silt"))
+            .arg("run")
+            .arg(scene)
+            .args(common)
+            .arg(out_dir)
+            .env("RAYON_NUM_THREADS", threads)
+            .current_dir(root())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let resume = |out_dir: &Path, threads: &str| {
+        Command::new(env!("CARGO_BIN_EXE_silt"))
+            .args(["run", "-q", "--resume"])
+            .arg(out_dir)
+            .env("RAYON_NUM_THREADS", threads)
+            .current_dir(root())
+            .output()
+            .unwrap()
+    };
+    let whole = dir.path().join("whole");
+    let out = start("cases/submarine_landslide.ron", &whole, "2").wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let reference = outputs(&whole);
+    assert!(reference.iter().filter(|(n, _)| n.ends_with(".vtu")).count() >= 6);
+
+    // SIGTERM: the run stops after its current step with a checkpoint (exit 4); resumed on
+    // one thread instead of two.
+    let stopped = dir.path().join("stopped");
+    let child = start("cases/submarine_landslide.ron", &stopped, "2");
+    std::thread::sleep(std::time::Duration::from_millis(1200));
+    let signal = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(signal.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "the run should have been interrupted: {stderr}");
+    assert!(stderr.contains("silt run --resume"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(stopped.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "interrupted");
+    let stopped_at = summary["simulated_time"].as_f64().unwrap();
+    assert!(stopped_at > 0.0 && stopped_at < 0.3, "stopped at {stopped_at} s");
+    let out = resume(&stopped, "1");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(outputs(&stopped) == reference, "the run resumed after SIGTERM differs from the uninterrupted one");
+
+    // SIGKILL between periodic checkpoints: the rows and frames written after the last
+    // checkpoint are redone, and nothing of the killed run's tail survives.
+    let text = std::fs::read_to_string(root().join("cases/submarine_landslide.ron")).unwrap();
+    assert!(text.contains("output: ("));
+    let scene = write_scene(dir.path(), "often.ron", &text.replace("output: (", "output: (checkpoint_interval: 0.3, "));
+    let killed = dir.path().join("killed");
+    let mut child = start(&scene, &killed, "2");
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    child.kill().unwrap();
+    assert!(!child.wait().unwrap().success(), "the run should have been killed");
+    assert!(killed.join("checkpoint.bin").is_file(), "no periodic checkpoint in 1.5 s");
+    let out = resume(&killed, "2");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The scene file differs (checkpoint_interval), not the output.
+    assert!(outputs(&killed) == reference, "the run resumed after SIGKILL differs from the uninterrupted one");
+}
+
+#[test]
+fn a_damaged_checkpoint_is_refused_with_a_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("run");
+    let out = silt(
+        &["run", "cases/dam_break.ron", "--spacing", "0.05", "--max-steps", "20", "-q", "--out"]
+            .iter()
+            .copied()
+            .chain([out_dir.to_str().unwrap()])
+            .collect::<Vec<_>>(),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let path = out_dir.join("checkpoint.bin");
+    let bytes = std::fs::read(&path).unwrap();
+    // Cut short (killed mid-write without the rename), then one byte changed.
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let out = silt(&["run", "--resume", out_dir.to_str().unwrap(), "-q"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("checksum") && stderr.contains("checkpoint.bin"), "{stderr}");
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 3] ^= 0x10;
+    std::fs::write(&path, &flipped).unwrap();
+    let out = silt(&["run", "--resume", out_dir.to_str().unwrap(), "-q"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
+    // No checkpoint at all.
+    std::fs::remove_file(&path).unwrap();
+    let out = silt(&["run", "--resume", out_dir.to_str().unwrap(), "-q"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("no checkpoint"), "{stderr}");
+}

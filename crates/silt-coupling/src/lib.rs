@@ -18,7 +18,7 @@ pub use health::{Divergence, DivergenceReason, HealthLimits, StepStats};
 pub use probes::Probe;
 pub use silt_particles::Particles;
 pub use step::{
-    ArtificialViscositySettings, BodyState, Params, Phase, PressureGradient, SetupError, Simulation, StepReport,
-    TimeStepLimits,
+    ArtificialViscositySettings, BodyState, Params, Phase, PressureGradient, RestoreError, SetupError, Simulation,
+    SimulationState, StepReport, TimeStepLimits,
 };
 pub use viscous::ViscousSolver;

@@ -233,6 +233,40 @@ struct Scratch {
     implicit: ImplicitViscosity,
 }
 
+/// Everything that, together with the scene, determines the rest of a run: restoring it into a
+/// simulation built from the same scene continues bit for bit as if never stopped.
+///
+/// The neighbour list is not stored; it is rebuilt from `built_at`, the positions it was last
+/// built at, which gives the same pairs in the same order.
+#[derive(Clone, Debug)]
+pub struct SimulationState {
+    /// Particles, in their current (cell-sorted) order, with the id counter.
+    pub particles: Particles,
+    /// Simulated time [s].
+    pub time: Real,
+    /// Steps taken.
+    pub step: u64,
+    /// Time step of the last step [s].
+    pub last_dt: Real,
+    /// Whether each body (wall, gate) is still present.
+    pub bodies_present: Vec<bool>,
+    /// Positions at the last neighbour-list build [m].
+    pub built_at: Vec<Vec2>,
+    /// Mechanical energy at t = 0 [J/m], the reference of the energy check.
+    pub initial_mechanical_energy: Real,
+    /// Energy scale below which the energy check is not applied [J/m].
+    pub energy_floor: Real,
+    /// Largest μ/ρ at the last viscosity update [m²/s] (the next step's viscous limit).
+    pub max_kinematic_viscosity: Real,
+    /// Work of gravity along a periodic x so far [J/m].
+    pub periodic_work: Real,
+}
+
+/// A state that does not fit the simulation it is restored into.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("the saved state does not fit this scene: {0}")]
+pub struct RestoreError(pub String);
+
 /// A running MPS simulation: the particle state, its parameters and the reusable scratch.
 pub struct Simulation {
     /// The particles (persistent state).
@@ -324,6 +358,68 @@ impl Simulation {
         sim.energy_floor = mass * g * sim.params.particle_spacing;
         sim.last_report = StepReport { dt: 0.0, time: 0.0, stats, ..StepReport::default() };
         Ok(sim)
+    }
+
+    /// The state to save for a restart (see [`SimulationState`]).
+    pub fn state(&self) -> SimulationState {
+        SimulationState {
+            particles: self.particles.clone(),
+            time: self.time,
+            step: self.step,
+            last_dt: self.last_report.dt,
+            bodies_present: self.bodies.iter().map(|b| b.present).collect(),
+            built_at: self.scratch.built_at.clone(),
+            initial_mechanical_energy: self.initial_mechanical_energy,
+            energy_floor: self.energy_floor,
+            max_kinematic_viscosity: self.max_kinematic_viscosity,
+            periodic_work: self.periodic_work,
+        }
+    }
+
+    /// Puts a saved state back into a simulation built from the same scene. The number of bodies
+    /// and phases must match; the particle count may differ from the fresh build (gates removed,
+    /// particles added or removed by open boundaries).
+    pub fn restore(&mut self, state: SimulationState) -> Result<(), RestoreError> {
+        let p = &state.particles;
+        if !p.columns_consistent() || state.built_at.len() != p.len() {
+            return Err(RestoreError("the particle columns have different lengths".into()));
+        }
+        if state.bodies_present.len() != self.bodies.len() {
+            return Err(RestoreError(format!(
+                "{} bodies saved, the scene has {}",
+                state.bodies_present.len(),
+                self.bodies.len()
+            )));
+        }
+        if let Some(ph) = p.phase.iter().find(|ph| ph.0 as usize >= self.phases.len()) {
+            return Err(RestoreError(format!(
+                "a particle has phase {}, the scene has {} phases",
+                ph.0,
+                self.phases.len()
+            )));
+        }
+        if p.body.iter().zip(&p.kind).any(|(b, k)| k.is_boundary() && b.0 as usize >= self.bodies.len()) {
+            return Err(RestoreError("a boundary particle refers to a body the scene does not have".into()));
+        }
+        if !state.time.is_finite() || state.time < 0.0 {
+            return Err(RestoreError(format!("time {} s", state.time)));
+        }
+        for (body, &present) in self.bodies.iter_mut().zip(&state.bodies_present) {
+            body.present = present;
+        }
+        self.particles = state.particles;
+        self.time = state.time;
+        self.step = state.step;
+        self.initial_mechanical_energy = state.initial_mechanical_energy;
+        self.energy_floor = state.energy_floor;
+        self.max_kinematic_viscosity = state.max_kinematic_viscosity;
+        self.periodic_work = state.periodic_work;
+        // The same list as before the save: built from the same positions in the same order.
+        self.search.build(&state.built_at, &mut self.list);
+        self.scratch.built_at = state.built_at;
+        let stats = self.gather_stats_with(self.params.gravity);
+        self.last_report = StepReport { dt: state.last_dt, time: self.time, stats, ..StepReport::default() };
+        Ok(())
     }
 
     /// Weight function in use.

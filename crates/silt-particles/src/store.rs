@@ -193,6 +193,41 @@ impl Particles {
         self.next_id = other.next_id;
     }
 
+    /// The id the next [`push`](Self::push) will give (one past every id ever given).
+    pub fn next_id(&self) -> u64 {
+        self.next_id
+    }
+
+    /// Sets the id the next push gives, for a store whose columns were filled directly (a
+    /// checkpoint being read). Returns false, changing nothing, if `next_id` is not above every
+    /// id in the store, which would let a new particle reuse an id.
+    pub fn set_next_id(&mut self, next_id: u64) -> bool {
+        if self.id.iter().any(|id| id.0 >= next_id) {
+            return false;
+        }
+        self.next_id = next_id;
+        true
+    }
+
+    /// True when every column has one entry per particle (a store filled column by column).
+    pub fn columns_consistent(&self) -> bool {
+        let n = self.id.len();
+        [
+            self.kind.len(),
+            self.phase.len(),
+            self.body.len(),
+            self.position.len(),
+            self.velocity.len(),
+            self.pressure.len(),
+            self.density.len(),
+            self.viscosity.len(),
+            self.number_density.len(),
+            self.tracer.len(),
+        ]
+        .iter()
+        .all(|&len| len == n)
+    }
+
     /// Number of particles of the given kind.
     pub fn count(&self, kind: Kind) -> usize {
         self.kind.iter().filter(|&&k| k == kind).count()

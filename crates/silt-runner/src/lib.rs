@@ -1,14 +1,16 @@
 //! Runs a simulation to its end time with output.
 //!
 //! Owns what a run leaves on disk: VTK frames (`frame_NNNNN.vtu`) and their `.pvd` series,
-//! `diagnostics.csv`, `summary.json`, and on divergence `last_good.vtu` plus the diagnosis.
-//! It drives [`silt_coupling::Simulation::step`] and never changes the physics.
+//! `diagnostics.csv`, `summary.json`, restart checkpoints (`checkpoint.bin`, see [`checkpoint`]),
+//! and on divergence `last_good.vtu` plus the diagnosis. It drives [`silt_coupling::Simulation::step`] and never changes the physics.
 
 #![warn(missing_docs)]
 
+pub mod checkpoint;
 pub mod profiles;
 pub mod vtk;
 
+pub use checkpoint::{Checkpoint, CheckpointError, RunnerState};
 pub use profiles::SurfaceProfiles;
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -17,6 +19,8 @@ use silt_coupling::{Divergence, Probe, Simulation};
 use silt_math::Real;
 use silt_scene::{DerivedQuantities, Scene};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// How to run.
@@ -30,6 +34,25 @@ pub struct RunOptions {
     pub max_steps: Option<u64>,
     /// Write VTK frames (validation runs may skip them).
     pub write_frames: bool,
+    /// Write restart checkpoints (at the scene's cadence and at every stop).
+    pub checkpoints: bool,
+    /// When this becomes true (Ctrl-C, SIGTERM), the run stops after the current step, writes a
+    /// checkpoint and returns [`RunStatus::Interrupted`].
+    pub interrupt: Option<Arc<AtomicBool>>,
+}
+
+impl RunOptions {
+    /// Options for a run writing into `out_dir`: frames and checkpoints on, no progress bar.
+    pub fn new(out_dir: impl Into<PathBuf>) -> Self {
+        RunOptions {
+            out_dir: out_dir.into(),
+            progress: false,
+            max_steps: None,
+            write_frames: true,
+            checkpoints: true,
+            interrupt: None,
+        }
+    }
 }
 
 /// How a run ended.
@@ -40,6 +63,8 @@ pub enum RunStatus {
     Done,
     /// Stopped by a health check; the diagnosis is in `diagnosis`.
     Diverged,
+    /// Stopped on request (Ctrl-C, SIGTERM); `silt run --resume` continues it.
+    Interrupted,
 }
 
 /// What `summary.json` holds.
@@ -77,10 +102,15 @@ pub struct RunSummary {
     pub diagnosis: Option<Divergence>,
     /// Derived quantities of the scene.
     pub derived: DerivedQuantities,
+    /// The restart checkpoint written at the stop, if any.
+    pub checkpoint: Option<String>,
+    /// Simulated time this segment of the run started from [s]: 0, or the checkpoint's time
+    /// when resumed.
+    pub started_at_time: f64,
 }
 
 /// Probe time series kept in memory for validation.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct ProbeSeries {
     /// Times of the rows [s].
     pub time: Vec<Real>,
@@ -203,7 +233,56 @@ pub fn run(
     // The time loop runs on a worker of rayon's pool: each parallel loop of a step then starts
     // from inside the pool instead of waking it from outside, which costs a futex round trip per
     // loop, dozens per step.
-    rayon::scope(|_| run_in_pool(scene, scene_file, sim, derived, options))
+    rayon::scope(|_| run_in_pool(scene, scene_file, sim, derived, options, None))
+}
+
+/// Continues the run saved in `checkpoint`. `sim` is a simulation built from `checkpoint.scene`
+/// (its end time may have been extended) with `checkpoint.state` restored into it; output goes
+/// on in `options.out_dir`, where rows and frames written after the checkpoint are replaced.
+pub fn resume(
+    checkpoint: Checkpoint,
+    sim: Simulation,
+    derived: DerivedQuantities,
+    options: &RunOptions,
+) -> Result<RunOutcome, OutputError> {
+    let Checkpoint { scene, scene_file, runner, .. } = checkpoint;
+    rayon::scope(|_| run_in_pool(&scene, &scene_file, sim, derived, options, Some(runner)))
+}
+
+fn csv_err(path: &Path) -> impl FnOnce(csv::Error) -> OutputError + '_ {
+    move |e| io_err(path)(e.into())
+}
+
+/// Opens `diagnostics.csv`: a fresh file with its header, or the resumed run's file cut back to
+/// its length at the checkpoint.
+fn open_diagnostics(
+    path: &Path,
+    scene: &Scene,
+    resumed: Option<u64>,
+) -> Result<csv::Writer<std::fs::File>, OutputError> {
+    match resumed {
+        None => {
+            let mut w = csv::Writer::from_path(path).map_err(csv_err(path))?;
+            let mut header: Vec<String> = DIAGNOSTICS_COLUMNS.iter().map(|s| s.to_string()).collect();
+            header.extend(scene.probes.iter().enumerate().map(|(k, p)| p.column_name(k)));
+            w.write_record(&header).map_err(csv_err(path))?;
+            Ok(w)
+        }
+        Some(bytes) => {
+            let file = std::fs::OpenOptions::new().write(true).open(path).map_err(io_err(path))?;
+            let len = file.metadata().map_err(io_err(path))?.len();
+            if len < bytes {
+                return Err(io_err(path)(std::io::Error::other(format!(
+                    "it holds {len} bytes, the checkpoint expects at least {bytes}: it was cut or replaced \
+                     after the checkpoint; restore it or start the run again"
+                ))));
+            }
+            file.set_len(bytes).map_err(io_err(path))?;
+            let mut file = file;
+            std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)).map_err(io_err(path))?;
+            Ok(csv::WriterBuilder::new().has_headers(false).from_writer(file))
+        }
+    }
 }
 
 fn run_in_pool(
@@ -212,21 +291,29 @@ fn run_in_pool(
     mut sim: Simulation,
     derived: DerivedQuantities,
     options: &RunOptions,
+    resumed: Option<RunnerState>,
 ) -> Result<RunOutcome, OutputError> {
     let out_dir = options.out_dir.as_path();
     std::fs::create_dir_all(out_dir).map_err(io_err(out_dir))?;
     let diag_path = out_dir.join("diagnostics.csv");
-    let mut diagnostics = csv::Writer::from_path(&diag_path).map_err(|e| io_err(&diag_path)(e.into()))?;
-    let mut header: Vec<String> = DIAGNOSTICS_COLUMNS.iter().map(|s| s.to_string()).collect();
-    header.extend(scene.probes.iter().enumerate().map(|(k, p)| p.column_name(k)));
-    diagnostics.write_record(&header).map_err(|e| io_err(&diag_path)(e.into()))?;
+    let diagnostics = open_diagnostics(&diag_path, scene, resumed.as_ref().map(|r| r.diagnostics_bytes))?;
+    let started_at_time = sim.time;
+    let frame_interval = scene.output.frame_interval;
+    let diag_interval = scene.output.diagnostics_interval.unwrap_or(0.0);
+    let mut progress = resumed.unwrap_or_else(|| RunnerState {
+        next_frame: frame_interval,
+        next_row: diag_interval,
+        dt_min: Real::INFINITY,
+        series: ProbeSeries { values: vec![Vec::new(); scene.probes.len()], ..ProbeSeries::default() },
+        ..RunnerState::default()
+    });
     let mut w = Writer {
         scene,
         out_dir,
-        frames: Vec::new(),
+        frames: std::mem::take(&mut progress.frames),
         diagnostics,
         probes: &scene.probes,
-        series: ProbeSeries { values: vec![Vec::new(); scene.probes.len()], ..ProbeSeries::default() },
+        series: std::mem::take(&mut progress.series),
         write_frames: options.write_frames,
     };
     let bar = if options.progress { ProgressBar::new(1000) } else { ProgressBar::hidden() };
@@ -235,54 +322,76 @@ fn run_in_pool(
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let started = Instant::now();
-    w.frame(&sim, format!("frame_{:05}.vtu", 0))?;
-    w.row(&sim)?;
+    if started_at_time == 0.0 && sim.step == 0 {
+        w.frame(&sim, format!("frame_{:05}.vtu", 0))?;
+        w.row(&sim)?;
+    }
     let end_time = scene.end_time;
-    let frame_interval = scene.output.frame_interval;
-    let diag_interval = scene.output.diagnostics_interval.unwrap_or(0.0);
     let profile_times: Vec<Real> = scene.output.profiles.as_ref().map_or(Vec::new(), |p| p.times.clone());
     let profile_bin = scene.output.profiles.as_ref().and_then(|p| p.bin_width).unwrap_or(2.0 * scene.particle_spacing);
     let mut profiles: Vec<SurfaceProfiles> = Vec::new();
-    let mut next_frame = frame_interval;
-    let mut next_row = diag_interval;
-    let (mut particle_steps, mut dt_sum, mut dt_min) = (0.0, 0.0, Real::INFINITY);
     let mut diagnosis = None;
+    let mut interrupted = false;
+    let mut last_checkpoint = Instant::now();
+    let checkpoint_interval = std::time::Duration::from_secs_f64(scene.output.checkpoint_interval.min(1e9));
+    let prior_wall = progress.wall_seconds;
+    // Saves the whole state; the run's results do not depend on when this happens.
+    let save = |w: &mut Writer<'_>, sim: &Simulation, progress: &mut RunnerState| -> Result<PathBuf, OutputError> {
+        w.diagnostics.flush().map_err(io_err(&diag_path))?;
+        progress.diagnostics_bytes = std::fs::metadata(&diag_path).map_err(io_err(&diag_path))?.len();
+        progress.wall_seconds = prior_wall + started.elapsed().as_secs_f64();
+        progress.frames = std::mem::take(&mut w.frames);
+        progress.series = std::mem::take(&mut w.series);
+        let written = checkpoint::write(out_dir, scene, scene_file, &sim.state(), progress);
+        w.frames = std::mem::take(&mut progress.frames);
+        w.series = std::mem::take(&mut progress.series);
+        written.map_err(|e| match e {
+            CheckpointError::Io { path, source } => OutputError { path, source },
+            CheckpointError::Invalid { path, reason } => OutputError { path, source: std::io::Error::other(reason) },
+        })
+    };
     // Steps stop within a small fraction of a step of the end time.
     while sim.time < end_time * (1.0 - 1e-12) && options.max_steps.is_none_or(|m| sim.step < m) {
         match sim.step() {
             Ok(report) => {
-                dt_sum += report.dt;
-                dt_min = dt_min.min(report.dt);
-                particle_steps += sim.particles.len() as f64;
+                progress.dt_sum += report.dt;
+                progress.dt_min = progress.dt_min.min(report.dt);
+                progress.particle_steps += sim.particles.len() as f64;
             }
             Err(d) => {
                 diagnosis = Some(d);
                 break;
             }
         }
-        if sim.time >= next_row - 1e-12 {
+        if sim.time >= progress.next_row - 1e-12 {
             w.row(&sim)?;
-            next_row = sim.time + diag_interval;
+            progress.next_row = sim.time + diag_interval;
         }
-        if sim.time >= next_frame - 1e-12 {
+        if sim.time >= progress.next_frame - 1e-12 {
             let k = w.frames.len();
             w.frame(&sim, format!("frame_{k:05}.vtu"))?;
-            next_frame += frame_interval;
+            progress.next_frame += frame_interval;
         }
-        if let Some(&t) = profile_times.get(profiles.len())
+        if let Some(&t) = profile_times.get(progress.profiles_written)
             && sim.time >= t - 1e-12
         {
             let profile = SurfaceProfiles::of(&sim, scene.domain.min.0, scene.domain.max.0, profile_bin);
             profile.write(out_dir, &scene.name, sim.pressure_method())?;
             profiles.push(profile);
+            progress.profiles_written += 1;
         }
         if sim.step.is_multiple_of(20) {
             bar.set_position(((sim.time / end_time) * 1000.0) as u64);
             bar.set_message(format!("t = {:.4} s  dt = {:.2e} s", sim.time, sim.last_report().dt));
         }
-    }
-    if diagnosis.is_none() && w.series.time.last() != Some(&sim.time) {
-        w.row(&sim)?;
+        if options.interrupt.as_ref().is_some_and(|flag| flag.load(Ordering::Relaxed)) {
+            interrupted = true;
+            break;
+        }
+        if options.checkpoints && last_checkpoint.elapsed() >= checkpoint_interval {
+            save(&mut w, &sim, &mut progress)?;
+            last_checkpoint = Instant::now();
+        }
     }
     let status = if let Some(d) = &diagnosis {
         let path = out_dir.join("last_good.vtu");
@@ -291,7 +400,13 @@ fn run_in_pool(
             .map_err(io_err(&path))?;
         bar.abandon_with_message(format!("diverged: {d}"));
         RunStatus::Diverged
+    } else if interrupted {
+        bar.abandon_with_message(format!("interrupted at t = {:.6} s", sim.time));
+        RunStatus::Interrupted
     } else {
+        if w.series.time.last() != Some(&sim.time) {
+            w.row(&sim)?;
+        }
         if w.frames.last().map(|f| f.0) != Some(sim.time) {
             let k = w.frames.len();
             w.frame(&sim, format!("frame_{k:05}.vtu"))?;
@@ -299,8 +414,10 @@ fn run_in_pool(
         bar.finish_and_clear();
         RunStatus::Done
     };
+    let checkpoint =
+        if options.checkpoints { Some(save(&mut w, &sim, &mut progress)?.display().to_string()) } else { None };
     w.diagnostics.flush().map_err(io_err(&diag_path))?;
-    let wall_seconds = started.elapsed().as_secs_f64();
+    let wall_seconds = prior_wall + started.elapsed().as_secs_f64();
     let summary = RunSummary {
         scene: scene.name.clone(),
         scene_file: scene_file.display().to_string(),
@@ -311,13 +428,15 @@ fn run_in_pool(
         wall_seconds,
         end_time,
         simulated_time: sim.time,
-        mean_dt: if sim.step > 0 { dt_sum / sim.step as f64 } else { 0.0 },
-        min_dt: if dt_min.is_finite() { dt_min } else { 0.0 },
-        particle_steps_per_second: if wall_seconds > 0.0 { particle_steps / wall_seconds } else { 0.0 },
+        mean_dt: if sim.step > 0 { progress.dt_sum / sim.step as f64 } else { 0.0 },
+        min_dt: if progress.dt_min.is_finite() { progress.dt_min } else { 0.0 },
+        particle_steps_per_second: if wall_seconds > 0.0 { progress.particle_steps / wall_seconds } else { 0.0 },
         n_frames: w.frames.len(),
         status,
         diagnosis,
         derived,
+        checkpoint,
+        started_at_time,
     };
     let path = out_dir.join("summary.json");
     let json = serde_json::to_vec_pretty(&summary).map_err(|e| io_err(&path)(e.into()))?;

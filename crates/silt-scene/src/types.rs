@@ -349,6 +349,16 @@ pub struct Output {
     /// Free-surface and phase-surface profiles (CSV and plot) at given times, if any.
     #[serde(default)]
     pub profiles: Option<ProfileOutput>,
+    /// Wall-clock time between restart checkpoints (`checkpoint.bin`) [s] (default 600; a
+    /// checkpoint is also written at every stop: the end, a divergence, Ctrl-C or SIGTERM).
+    /// Wall time, not simulated time, bounds the work a crash can lose whatever the step cost;
+    /// the checkpoint holds the whole state, so the run's results do not depend on when it is taken.
+    #[serde(default = "default_checkpoint_interval")]
+    pub checkpoint_interval: f64,
+}
+
+fn default_checkpoint_interval() -> f64 {
+    600.0
 }
 
 fn default_fields() -> Vec<Field> {
@@ -706,6 +716,7 @@ impl Scene {
         if let Some(d) = self.output.diagnostics_interval {
             positive("output.diagnostics_interval", d, "[s]", out);
         }
+        positive("output.checkpoint_interval", self.output.checkpoint_interval, "[s] of wall time", out);
         if !(self.health.max_density_ratio > 1.0) {
             out.push(Invalid::new(
                 "health.max_density_ratio",

@@ -802,7 +802,7 @@ fn run_scene(
         ValidationError::Scene(e.locate(scene_path, &source))
     })?;
     let n_initial = built.simulation.particles.len();
-    let run_options = RunOptions { out_dir: out_dir.to_path_buf(), progress, max_steps: None, write_frames: false };
+    let run_options = RunOptions { progress, write_frames: false, checkpoints: false, ..RunOptions::new(out_dir) };
     let outcome = silt_runner::run(scene, scene_path, built.simulation, built.derived, &run_options)?;
     let s = &outcome.summary;
     cost.steps.set(cost.steps.get() + s.n_steps);

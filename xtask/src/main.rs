@@ -1,8 +1,10 @@
 //! `cargo xtask`: the project's tasks.
 //!
-//! - `validate [--quick] [--case NAME] [--report DIR] [--method wc|ppe]`: runs the validation cases
+//! - `validate [--quick | --full] [--case NAME] [--report DIR] [--method wc|ppe] [--bless]`: runs the validation cases
 //!   under both pressure methods (or the given ones), writes `DIR/validation.json` and
 //!   `DIR/validation.md`, exits 1 when a metric misses its tolerance.
+//! - `stability [--quick] [--report DIR] [--sweep NAME]`: the stability maps of both pressure
+//!   methods (`DIR/stability.json`, `stability.md`, `stability_<sweep>.png/.svg`).
 //! - `bench`: runs the criterion benchmarks and prints particle-steps per second, then times the
 //!   whole dam break with each pressure method; `--filter F` runs only the criterion benchmarks
 //!   matching F, `--end-to-end [--sim-time T]` only the dam break.
@@ -25,9 +27,14 @@ struct Cli {
 enum Task {
     /// Run the validation cases and write the reports.
     Validate {
-        /// Coarse resolution and short runs (what CI runs).
-        #[arg(long)]
+        /// Coarse resolution and short runs (what CI runs; under 10 minutes on 2 cores).
+        #[arg(long, conflicts_with = "full")]
         quick: bool,
+        /// The cases at their own (the paper's) resolutions and end times, with the finer
+        /// spacings of each refinement study: hours on 2 cores, for an afternoon's background run.
+        /// This is the default when --quick is not given.
+        #[arg(long)]
+        full: bool,
         /// Only this case (a folder name under validation/).
         #[arg(long)]
         case: Vec<String>,
@@ -38,6 +45,25 @@ enum Task {
         /// each case's records side by side in the report.
         #[arg(long, value_parser = ["wc", "ppe"])]
         method: Vec<String>,
+        /// Rewrite the regression goldens (validation/<case>/golden_<method>.csv) from this run
+        /// instead of comparing with them. Only with --quick; on purpose only, after checking that
+        /// a change of results is intended.
+        #[arg(long, requires = "quick")]
+        bless: bool,
+    },
+    /// Sweep the time step, sound speed, density ratio and viscosity cap with each pressure
+    /// method; classify every run stable, noisy or diverged; write the maps (PNG, SVG) and
+    /// `stability.json` / `stability.md`.
+    Stability {
+        /// Coarse, short runs, five values per sweep (a few minutes).
+        #[arg(long)]
+        quick: bool,
+        /// Report directory.
+        #[arg(long, default_value = "out/stability")]
+        report: PathBuf,
+        /// Only these sweeps (`time_step`, `sound_speed`, `density_ratio`, `viscosity_cap`).
+        #[arg(long)]
+        sweep: Vec<String>,
     },
     /// Run the criterion benchmarks and print particle-steps per second, then time the whole dam
     /// break with each pressure method.
@@ -60,7 +86,7 @@ fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
 }
 
-fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<String>) -> ExitCode {
+fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<String>, bless: bool) -> ExitCode {
     let root = workspace_root();
     let names = if cases.is_empty() {
         match silt_validation::case_names(&root) {
@@ -79,6 +105,7 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Strin
         report_dir: report.clone(),
         progress: true,
         particle_spacing: None,
+        bless,
     };
     let mut records = Vec::new();
     let methods: Vec<&str> =
@@ -119,6 +146,38 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Strin
     let skipped = if missing > 0 { format!(", {missing} skipped") } else { String::new() };
     println!("validation: {} passed, {failed} failed{skipped}", records.len() - failed - missing);
     if failed == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) }
+}
+
+fn stability(quick: bool, report: PathBuf, only: Vec<String>) -> ExitCode {
+    let options = silt_validation::stability::StabilityOptions {
+        root: workspace_root(),
+        quick,
+        report_dir: report.clone(),
+        progress: true,
+        only,
+    };
+    let runs = match silt_validation::stability::run_stability(&options) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Err(e) = silt_validation::stability::write_stability_report(&report, &runs) {
+        eprintln!("error: cannot write the report in {}: {e}", report.display());
+        return ExitCode::from(2);
+    }
+    use silt_validation::stability::StabilityClass as C;
+    let count = |c: C| runs.iter().filter(|r| r.outcome.class == c).count();
+    println!("report: {}", report.join("stability.md").display());
+    println!(
+        "stability: {} runs: {} stable, {} noisy, {} diverged",
+        runs.len(),
+        count(C::Stable),
+        count(C::Noisy),
+        count(C::Diverged)
+    );
+    ExitCode::SUCCESS
 }
 
 /// Reads criterion's estimate (median) for every benchmark that reported a throughput.
@@ -198,6 +257,7 @@ fn end_to_end(sim_time: f64) -> ExitCode {
         report_dir: report.clone(),
         progress: true,
         particle_spacing: Some(0.01),
+        bless: false,
     };
     let mut rows = Vec::new();
     for method in ["wc", "ppe"] {
@@ -243,7 +303,8 @@ fn main() -> ExitCode {
     // As in the CLI: faer sequential, rayon for the particle loops.
     faer::set_global_parallelism(faer::Par::Seq);
     match Cli::parse().command {
-        Task::Validate { quick, case, report, method } => validate(quick, case, report, method),
+        Task::Validate { quick, full: _, case, report, method, bless } => validate(quick, case, report, method, bless),
+        Task::Stability { quick, report, sweep } => stability(quick, report, sweep),
         Task::Bench { end_to_end: true, sim_time, .. } => end_to_end(sim_time),
         Task::Bench { filter: Some(f), .. } => bench(Some(f)),
         Task::Bench { sim_time, .. } => match bench(None) {

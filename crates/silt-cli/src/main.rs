@@ -159,6 +159,10 @@ fn main() -> ExitCode {
                     d.memory_bytes as f64 / (1024.0 * 1024.0),
                     d.memory_bytes_per_particle
                 );
+                println!("modules          {}", d.modules.join(", "));
+                for w in &d.warnings {
+                    println!("warning: {w}");
+                }
                 println!("scene is valid");
             }
             ExitCode::SUCCESS

@@ -20,6 +20,8 @@ pub enum Mark {
     Line,
     /// A small circle at each point.
     Points,
+    /// A polyline with a circle at each point.
+    LinePoints,
 }
 
 /// One named series of a chart.
@@ -60,13 +62,17 @@ pub struct PlotError {
     pub message: String,
 }
 
-const PALETTE: [RGBColor; 6] = [
+const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
     RGBColor(148, 103, 189),
     RGBColor(255, 127, 14),
     RGBColor(90, 90, 90),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
 ];
 
 fn register_font() -> Result<(), String> {
@@ -113,7 +119,7 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, chart: &Chart) -> Resu
         let color = PALETTE[k % PALETTE.len()];
         let inside = |&&(x, y): &&(f64, f64)| x.is_finite() && y.is_finite();
         let annotation = match series.mark {
-            Mark::Line => {
+            Mark::Line | Mark::LinePoints => {
                 // A non-finite point splits the line into separate pieces.
                 let mut pieces: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
                 for &(x, y) in &series.points {
@@ -122,6 +128,10 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, chart: &Chart) -> Resu
                     } else if !pieces.last().expect("never empty").is_empty() {
                         pieces.push(Vec::new());
                     }
+                }
+                if series.mark == Mark::LinePoints {
+                    plot.draw_series(series.points.iter().filter(inside).map(|&p| Circle::new(p, 3, color.filled())))
+                        .map_err(e)?;
                 }
                 let mut annotation = None;
                 for piece in pieces.into_iter().filter(|p| !p.is_empty()) {

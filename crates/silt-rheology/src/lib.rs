@@ -278,6 +278,16 @@ pub enum Material {
 }
 
 impl Material {
+    /// The law's name for reports: `Newtonian`, `Bingham`, `Herschel–Bulkley` or `μ(I)`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Material::Newtonian(_) => "Newtonian",
+            Material::Bingham(_) => "Bingham",
+            Material::HerschelBulkley(_) => "Herschel–Bulkley",
+            Material::MuI(_) => "μ(I)",
+        }
+    }
+
     /// The law as a trait object.
     pub fn law(&self) -> &dyn Rheology {
         match self {

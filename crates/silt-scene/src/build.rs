@@ -38,6 +38,11 @@ pub struct DerivedQuantities {
     pub memory_bytes: usize,
     /// Memory per particle [bytes].
     pub memory_bytes_per_particle: f64,
+    /// The physics modules this scene switches on (a scene pays only for these).
+    pub modules: Vec<String>,
+    /// Where the scene asks for more than it uses (a fluid no particle has, a switch with
+    /// nothing to act on).
+    pub warnings: Vec<String>,
 }
 
 /// A simulation built from a scene, with its derived figures.
@@ -49,6 +54,82 @@ pub struct Built {
 }
 
 impl Scene {
+    /// The modules a built scene runs and the warnings about what it asks for but does not use.
+    fn modules_and_warnings(&self, simulation: &Simulation) -> (Vec<String>, Vec<String>) {
+        let p = &simulation.particles;
+        let mut per_phase = vec![0usize; self.fluids.len()];
+        for (k, ph) in p.kind.iter().zip(&p.phase) {
+            if *k == Kind::Fluid {
+                per_phase[ph.0 as usize] += 1;
+            }
+        }
+        let used = |k: usize| per_phase[k] > 0;
+        let mut modules = vec![format!("pressure: {}", self.method_name())];
+        let mut warnings = Vec::new();
+        for (k, fluid) in self.fluids.iter().enumerate() {
+            if used(k) {
+                modules.push(format!("rheology: {} ({})", fluid.rheology.name(), fluid.name));
+            } else {
+                warnings.push(format!(
+                    "fluids[{k}] `{}` has no particle: no region uses it; remove it or add a region",
+                    fluid.name
+                ));
+            }
+        }
+        let n_used = (0..self.fluids.len()).filter(|&k| used(k)).count();
+        if n_used > 1 {
+            modules.push(format!("multiphase: {n_used} fluids"));
+        }
+        let flow_dependent: Vec<usize> =
+            (0..self.fluids.len()).filter(|&k| used(k) && self.fluids[k].rheology.needs_strain_rate()).collect();
+        if !flow_dependent.is_empty() {
+            modules.push("strain-rate viscosity update".into());
+        }
+        let frictional = (0..self.fluids.len()).any(|k| used(k) && self.fluids[k].rheology.needs_pressure());
+        if frictional {
+            modules.push(match &self.physics.friction_pressure {
+                crate::FrictionPressureChoice::Total => "friction pressure: total".to_string(),
+                crate::FrictionPressureChoice::Effective { pore_fluid } => {
+                    format!("friction pressure: effective (pore fluid {pore_fluid})")
+                }
+            });
+        } else if let crate::FrictionPressureChoice::Effective { .. } = &self.physics.friction_pressure {
+            warnings.push(
+                "physics.friction_pressure is Effective, but no particle has a pressure-dependent (μ(I)) rheology: remove it"
+                    .into(),
+            );
+        }
+        match (self.physics.viscosity, self.physics.viscous_solver) {
+            (false, _) => modules.push("viscous term: off".into()),
+            (true, silt_coupling::ViscousSolver::Explicit) => modules.push("viscous term: explicit".into()),
+            (true, silt_coupling::ViscousSolver::Implicit { .. }) => {
+                modules.push("viscous term: implicit".into());
+                if flow_dependent.is_empty()
+                    && self.fluids.iter().enumerate().all(|(k, f)| !used(k) || f.rheology.max_viscosity() < 1.0)
+                {
+                    warnings.push(
+                        "physics.viscous_solver is Implicit, but every fluid is thin (η < 1 Pa·s) and Newtonian: \
+                         the explicit term is cheaper here"
+                            .into(),
+                    );
+                }
+            }
+        }
+        if self.physics.turbulence.model().is_some() {
+            modules.push("turbulence: Smagorinsky".into());
+        }
+        if self.physics.artificial_viscosity.settings().is_some() {
+            modules.push("artificial viscosity".into());
+        }
+        if self.domain.periodic_x {
+            modules.push("periodic x".into());
+        }
+        if self.walls.iter().any(|w| matches!(w.motion, silt_geometry::Motion::RemovedAt { .. })) {
+            modules.push("gate removal".into());
+        }
+        (modules, warnings)
+    }
+
     /// A copy with another particle spacing (the influence radius keeps its ratio when given in
     /// spacings), for refinement studies and quick validation.
     pub fn with_particle_spacing(&self, particle_spacing: f64) -> Scene {
@@ -216,7 +297,10 @@ impl Scene {
         let n_total = simulation.particles.len();
         // The step's scratch (two vectors per particle) is allocated on the first step.
         let memory_bytes = simulation.heap_bytes() + n_total * (2 * 16 + 1);
+        let (modules, warnings) = self.modules_and_warnings(&simulation);
         let derived = DerivedQuantities {
+            modules,
+            warnings,
             n_fluid,
             n_wall,
             n_dummy,

@@ -702,8 +702,10 @@ impl Scene {
         }
         let ts = &self.time_step;
         for (field, value) in [("time_step.cfl", ts.cfl), ("time_step.flow_cfl", ts.flow_cfl)] {
-            if !(value > 0.0 && value <= 1.0) {
-                out.push(Invalid::new(field, format!("must lie in (0, 1] (got {value})")));
+            // Up to 2, so that the stability maps can show where a method fails; beyond 1 a step
+            // outruns the signal and runs usually diverge (see `cargo xtask stability`).
+            if !(value > 0.0 && value <= 2.0) {
+                out.push(Invalid::new(field, format!("must lie in (0, 2]; 0.2 to 0.5 is usual (got {value})")));
             }
         }
         positive("time_step.viscous", ts.viscous, "", out);

@@ -99,6 +99,21 @@ fn mutate(text: &str, rng: &mut Lcg) -> String {
 
 #[test]
 fn ten_thousand_mutated_scenes_never_panic_and_every_rejection_says_where() {
+    fuzz(10_000, 2026);
+}
+
+/// The long run, outside the test suite's budget:
+/// `cargo test --release -p silt-scene --test fuzz -- --ignored` (a million cases, a few minutes;
+/// `SILT_FUZZ_CASES` and `SILT_FUZZ_SEED` change the count and the seed).
+#[test]
+#[ignore]
+fn a_million_mutated_scenes_never_panic() {
+    let cases = std::env::var("SILT_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(1_000_000);
+    let seed = std::env::var("SILT_FUZZ_SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(7);
+    fuzz(cases, seed);
+}
+
+fn fuzz(cases: usize, seed: u64) {
     let mut sources = Vec::new();
     for entry in std::fs::read_dir(root().join("cases")).unwrap() {
         let path = entry.unwrap().path();
@@ -106,9 +121,9 @@ fn ten_thousand_mutated_scenes_never_panic_and_every_rejection_says_where() {
             sources.push(std::fs::read_to_string(&path).unwrap());
         }
     }
-    let mut rng = Lcg(2026);
+    let mut rng = Lcg(seed);
     let (mut rejected, mut accepted, mut built) = (0, 0, 0);
-    for case in 0..10_000 {
+    for case in 0..cases {
         let text = mutate(&sources[case % sources.len()], &mut rng);
         let outcome = std::panic::catch_unwind(|| {
             let scene = parse(&text, Path::new("mutated.ron"))?;
@@ -146,6 +161,6 @@ fn ten_thousand_mutated_scenes_never_panic_and_every_rejection_says_where() {
     }
     eprintln!("{rejected} rejected, {accepted} accepted, {built} built");
     // The mutations must actually exercise both paths.
-    assert!(rejected > 3000 && accepted > 500, "{rejected} rejected, {accepted} accepted");
+    assert!(rejected > cases * 3 / 10 && accepted > cases / 20, "{rejected} rejected, {accepted} accepted");
     assert!(built > 10, "{built} built");
 }

@@ -8,10 +8,13 @@
 
 #![warn(missing_docs)]
 
+pub mod golden;
 pub mod metrics;
 mod report;
+pub mod stability;
 
-pub use report::{Record, Status, write_reports};
+pub use report::{Figure, Record, ResolutionPoint, Status, write_reports};
+use silt_plot::{Mark, Series};
 
 use serde::{Deserialize, Serialize};
 use silt_particles::Kind;
@@ -40,6 +43,65 @@ pub struct CaseSpec {
     /// (film-profile and inclined-plane checks; for the landslide the change of its profiles).
     #[serde(default)]
     pub refinement: Option<Refinement>,
+    /// The error this case puts on the accuracy–cost and convergence charts, per spacing.
+    #[serde(default)]
+    pub accuracy: Option<Accuracy>,
+    /// Relative tolerance of the regression golden (see [`golden`]): each column may move by
+    /// this fraction of its largest magnitude. Default 0.02.
+    #[serde(default = "default_golden_tolerance")]
+    pub golden_tolerance: f64,
+}
+
+fn default_golden_tolerance() -> f64 {
+    0.02
+}
+
+/// The metric of a case's accuracy–cost point at each spacing.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Accuracy {
+    /// Metric name (at another spacing h its value is `<metric>_at_l0_<h>`).
+    pub metric: String,
+    /// Only runs whose folder name contains this count in the cost (e.g. `slope_24` when the
+    /// metric is of one slope of several); default: every run at that spacing.
+    #[serde(default)]
+    pub runs: Option<String>,
+    /// Other codes' measured points on the same problem, relative to the workspace root (read in
+    /// place): a CSV with `solver`, `scheme`, `spacing_m`, `wall_s_per_sim_s`, `threads` and a
+    /// column named like `metric`.
+    #[serde(default)]
+    pub peers: Option<PathBuf>,
+}
+
+/// Reads the peers' points of `accuracy` (empty with a note when the file is absent).
+fn read_peers(root: &Path, accuracy: &Accuracy, notes: &mut Vec<String>) -> Vec<report::PeerPoint> {
+    let Some(file) = &accuracy.peers else { return Vec::new() };
+    let path = root.join(file);
+    let read = || -> Result<Vec<report::PeerPoint>, String> {
+        let mut reader = csv::Reader::from_path(&path).map_err(|e| e.to_string())?;
+        let headers = reader.headers().map_err(|e| e.to_string())?.clone();
+        let column = |name: &str| headers.iter().position(|h| h == name).ok_or(format!("no column {name}"));
+        let (solver, scheme, spacing) = (column("solver")?, column("scheme")?, column("spacing_m")?);
+        let (cost, threads, error) = (column("wall_s_per_sim_s")?, column("threads")?, column(&accuracy.metric)?);
+        let mut points = Vec::new();
+        for row in reader.records() {
+            let row = row.map_err(|e| e.to_string())?;
+            let number = |k: usize| row.get(k).and_then(|v| v.trim().parse::<f64>().ok());
+            let (Some(c), Some(e)) = (number(cost), number(error)) else { continue };
+            let solver = row.get(solver).unwrap_or("").split(" (").next().unwrap_or("").to_string();
+            points.push(report::PeerPoint {
+                label: format!("{solver} {} l0 {}", row.get(scheme).unwrap_or(""), row.get(spacing).unwrap_or("")),
+                wall_seconds_per_simulated_second: c,
+                error: e,
+                threads: number(threads).map_or(1, |t| t as usize),
+            });
+        }
+        Ok(points)
+    };
+    read().unwrap_or_else(|e| {
+        notes.push(format!("peer data missing ({}: {e})", path.display()));
+        Vec::new()
+    })
 }
 
 /// Spacings of a refinement study.
@@ -349,6 +411,9 @@ pub struct ValidateOptions {
     /// Particle spacing [m] instead of the scene's or the quick one (refinement studies, the
     /// end-to-end benchmark).
     pub particle_spacing: Option<f64>,
+    /// Rewrite the regression goldens (`validation/<case>/golden_<method>.csv`) from this run
+    /// instead of comparing with them; only under `quick`.
+    pub bless: bool,
 }
 
 /// Runs one case with the scene's own pressure method and evaluates its metrics.
@@ -368,6 +433,51 @@ pub fn run_case_until(
     method: Option<&str>,
     end_time: Option<f64>,
     options: &ValidateOptions,
+) -> Result<Record, ValidationError> {
+    run_case_in(name, method, end_time, options, None)
+}
+
+/// A method's series name in a figure.
+fn sim(method: &str, what: &str) -> String {
+    if what.is_empty() { method.to_string() } else { format!("{method} {what}") }
+}
+
+fn line(name: impl Into<String>, points: Vec<(f64, f64)>) -> Series {
+    Series { name: name.into(), points, mark: Mark::Line }
+}
+
+fn dots(name: impl Into<String>, points: Vec<(f64, f64)>) -> Series {
+    Series { name: name.into(), points, mark: Mark::Points }
+}
+
+/// Every `stride`-th fluid particle's (pressure [Pa], y [m]) at the end of a run, at most about
+/// 1,500 points.
+fn pressure_scatter(outcome: &silt_runner::RunOutcome) -> Vec<(f64, f64)> {
+    let p = &outcome.simulation.particles;
+    let fluid: Vec<usize> = (0..p.len()).filter(|&i| p.kind[i] == Kind::Fluid).collect();
+    let stride = fluid.len().div_ceil(1500).max(1);
+    fluid.iter().step_by(stride).map(|&i| (p.pressure[i], p.position[i].y)).collect()
+}
+
+/// The particles' pressure over height at the end of a run, against `exact`.
+fn pressure_figure(case: &str, method: &str, outcome: &silt_runner::RunOutcome, exact: Series) -> Figure {
+    Figure {
+        key: "pressure_profile".into(),
+        title: format!("{case}: pressure at the end"),
+        x_label: "pressure [Pa]".into(),
+        y_label: "height y [m]".into(),
+        series: vec![dots(sim(method, "particles"), pressure_scatter(outcome)), exact],
+    }
+}
+
+/// As [`run_case_until`]; `nested` is the run folder of a refinement run of the generic study
+/// (which makes no study of its own).
+fn run_case_in(
+    name: &str,
+    method: Option<&str>,
+    end_time: Option<f64>,
+    options: &ValidateOptions,
+    nested: Option<&Path>,
 ) -> Result<Record, ValidationError> {
     let spec = load_case(&options.root, name)?;
     let scene_path = options.root.join(&spec.scene);
@@ -416,7 +526,17 @@ pub fn run_case_until(
             }
         }
     };
-    let run_dir = options.report_dir.join("runs").join(format!("{name}_{method}"));
+    let run_dir = nested
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| options.report_dir.join("runs").join(format!("{name}_{method}")));
+    let mut figures: Vec<Figure> = Vec::new();
+    let figure = |key: &str, title: &str, x_label: &str, y_label: &str, series: Vec<Series>| Figure {
+        key: key.to_string(),
+        title: title.to_string(),
+        x_label: x_label.to_string(),
+        y_label: y_label.to_string(),
+        series,
+    };
     // Every run of the record (the case's own, variants, refinement) counts in its cost. The
     // checks that run their own variants (slopes, aspect ratios) skip the scene's own run.
     let cost = RunCost::default();
@@ -435,6 +555,8 @@ pub fn run_case_until(
             values.insert("bottom_pressure_rel_error".to_string(), (mean - rho_g_h).abs() / rho_g_h);
             values.insert("bottom_pressure_noise_rel".to_string(), std / rho_g_h);
             rest_metrics(outcome, *n_initial, (g * depth).sqrt(), *tank_min, *tank_max, &mut values);
+            let exact_line = vec![(rho_g_h, tank_min.1), (0.0, tank_min.1 + depth)];
+            figures.push(pressure_figure(name, &method, outcome, line("hydrostatic ρ g (H − y)", exact_line)));
         }
         Check::LayeredHydrostatic { layers, probes, settled_after, tank_min, tank_max } => {
             let (outcome, n_initial) = main_run();
@@ -460,6 +582,9 @@ pub fn run_case_until(
             }
             let depth: f64 = layers.iter().map(|l| l.0).sum();
             rest_metrics(outcome, *n_initial, (g * depth).sqrt(), *tank_min, *tank_max, &mut values);
+            let exact_line: Vec<(f64, f64)> =
+                (0..=100).map(|k| depth * k as f64 / 100.0).map(|y| (exact(y), y)).collect();
+            figures.push(pressure_figure(name, &method, outcome, line("layered hydrostatics", exact_line)));
         }
         Check::PressureSensor { probe, height, density, .. } => {
             let (outcome, _) = main_run();
@@ -485,6 +610,13 @@ pub fn run_case_until(
             values.insert("reference_peak_time".to_string(), t_ref);
             values.insert("peak_pressure_rel_error".to_string(), (p_sim - p_ref).abs() / p_ref);
             values.insert("peak_time_rel_error".to_string(), (t_sim - t_ref).abs() / t_ref);
+            figures.push(figure(
+                "pressure_series",
+                &format!("{name}: sensor pressure"),
+                "t √(g/H)",
+                "p / (ρ g H)",
+                vec![line(sim(&method, ""), simulated), line("measured", measured_window)],
+            ));
         }
         Check::FilmProfile { law, depth, density } => {
             let (outcome, _) = main_run();
@@ -496,6 +628,18 @@ pub fn run_case_until(
             };
             let main_error = error(outcome, l0);
             values.insert("velocity_l2_rel_error".to_string(), main_error);
+            let exact_line: Vec<(f64, f64)> =
+                (0..=60).map(|k| depth * k as f64 / 60.0).map(|z| (exact(z), z)).collect();
+            figures.push(figure(
+                "velocity_profile",
+                &format!("{name}: velocity profile at the end"),
+                "u [m/s]",
+                "z [m]",
+                vec![
+                    dots(sim(&method, "rows"), fluid_rows(outcome, l0, *depth).iter().map(|&(z, u)| (u, z)).collect()),
+                    line("analytic", exact_line),
+                ],
+            ));
             if let FilmLaw::Bingham { .. } = law {
                 let rows = fluid_rows(outcome, l0, *depth);
                 let exact_rows: Vec<(f64, f64)> = rows.iter().map(|&(z, _)| (z, exact(z))).collect();
@@ -581,6 +725,20 @@ pub fn run_case_until(
                         let surface = rows.last().map_or(f64::NAN, |r| r.1);
                         values.insert(format!("{label}_surface_speed_rel{suffix}"), surface / exact(*depth));
                         errors.push((h, error));
+                        if k == 0 {
+                            let bagnold: Vec<(f64, f64)> =
+                                (0..=60).map(|j| depth * j as f64 / 60.0).map(|z| (exact(z), z)).collect();
+                            figures.push(figure(
+                                &format!("profile_{label}"),
+                                &format!("{name}: {deg}° velocity profile at the end"),
+                                "u [m/s]",
+                                "z [m]",
+                                vec![
+                                    dots(sim(&method, "rows"), rows.iter().map(|&(z, u)| (u, z)).collect()),
+                                    line("Bagnold (μ(I))", bagnold),
+                                ],
+                            ));
+                        }
                     }
                 }
                 if errors.len() >= 2 {
@@ -655,6 +813,28 @@ pub fn run_case_until(
                 // The slope of ln runout against ln a.
                 values.insert("runout_exponent".to_string(), metrics::observed_order(&runouts));
             }
+            let (a_min, a_max) =
+                aspect_ratios.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &a| (lo.min(a), hi.max(a)));
+            let law_line = |pieces: &[(f64, f64, f64)]| -> Vec<(f64, f64)> {
+                (0..=50).map(|k| a_min + (a_max - a_min) * k as f64 / 50.0).map(|a| (a, law(pieces, a))).collect()
+            };
+            let of = |suffix: &str| -> Vec<(f64, f64)> {
+                aspect_ratios.iter().filter_map(|a| values.get(&format!("a{a}_{suffix}")).map(|v| (*a, *v))).collect()
+            };
+            figures.push(figure(
+                "runout",
+                &format!("{name}: runout"),
+                "aspect ratio a = H0/L0",
+                "(L∞ − L0)/L0",
+                vec![dots(sim(&method, ""), of("runout")), line("scaling law", law_line(runout_law))],
+            ));
+            figures.push(figure(
+                "height",
+                &format!("{name}: final height"),
+                "aspect ratio a = H0/L0",
+                "H∞/L0",
+                vec![dots(sim(&method, ""), of("height")), line("scaling law", law_line(height_law))],
+            ));
         }
         Check::Landslide { sediment, still_water_level, front_probe, count_probe, measured } => {
             let (outcome, _) = main_run();
@@ -681,6 +861,16 @@ pub fn run_case_until(
                 let sand: Vec<(f64, f64)> = phase.map_or(Vec::new(), |k| {
                     profile.x.iter().copied().zip(profile.top_of_phase[k].iter().copied()).collect()
                 });
+                figures.push(figure(
+                    &format!("profiles_t{t}"),
+                    &format!("{name}: surfaces at t = {t} s"),
+                    "x [m]",
+                    "y [m]",
+                    vec![
+                        line(sim(&method, "free surface"), free.clone()),
+                        line(sim(&method, "sediment"), sand.clone()),
+                    ],
+                ));
                 if method != "wc" {
                     let wc_csv =
                         options.report_dir.join("runs").join(format!("{name}_wc")).join(format!("profiles_t{t}.csv"));
@@ -749,11 +939,119 @@ pub fn run_case_until(
             let h = metrics::relative_errors(&tau, &height, &height_table, max_front_time / 2f64.sqrt());
             values.insert("column_height_mean_rel_error".to_string(), h.mean_abs);
             values.insert("column_height_mean_signed_error".to_string(), h.mean_signed);
+            let until = |x: &[f64], y: &[f64], max: f64| -> Vec<(f64, f64)> {
+                x.iter().copied().zip(y.iter().copied()).filter(|p| p.0 <= max).collect()
+            };
+            figures.push(figure(
+                "front",
+                &format!("{name}: surge front"),
+                "T = t √(2g/a)",
+                "Z = x / a",
+                vec![
+                    line(sim(&method, ""), until(&front_time, &front, max_front_time + 0.5)),
+                    dots("Martin & Moyce 1952", front_table.clone()),
+                ],
+            ));
+            figures.push(figure(
+                "column_height",
+                &format!("{name}: residual column height"),
+                "τ = t √(g/a)",
+                "H / 2a",
+                vec![
+                    line(sim(&method, ""), until(&tau, &height, max_front_time / 2f64.sqrt() + 0.5)),
+                    dots("Martin & Moyce 1952", height_table.clone()),
+                ],
+            ));
         }
     }
+    // The accuracy study: the case's metric at each spacing of its refinement, for the checks
+    // that do not run their own study (those put `<metric>_at_l0_<h>` in the values themselves).
+    let own_study =
+        matches!(spec.check, Check::FilmProfile { .. } | Check::InclinedPlane { .. } | Check::Landslide { .. });
+    if let (None, false, Some(accuracy)) = (nested, own_study, &spec.accuracy) {
+        for &h in spec.refinement_spacings(options.quick) {
+            let dir = run_dir.join(format!("l0_{h}"));
+            let refined = ValidateOptions { particle_spacing: Some(h), ..options.clone() };
+            let r = run_case_in(name, Some(&method), end_time, &refined, Some(&dir))?;
+            cost.steps.set(cost.steps.get() + r.n_steps);
+            cost.wall_seconds.set(cost.wall_seconds.get() + r.wall_seconds);
+            cost.runs.borrow_mut().push(RunRow {
+                spacing: h,
+                wall_seconds: r.wall_seconds,
+                simulated_time: r.simulated_time,
+                n_fluid: r.n_fluid,
+                folder: format!("l0_{h}"),
+            });
+            let value = r.metrics.get(&accuracy.metric).copied().unwrap_or(f64::NAN);
+            values.insert(format!("{}_at_l0_{h}", accuracy.metric), value);
+        }
+    }
+    let resolution = spec.accuracy.as_ref().map_or(Vec::new(), |accuracy| {
+        let mut spacings = vec![scene.particle_spacing];
+        spacings.extend(spec.refinement_spacings(options.quick).iter().filter(|&&h| h != scene.particle_spacing));
+        let runs = cost.runs.borrow();
+        spacings
+            .iter()
+            .filter_map(|&h| {
+                let key = if h == scene.particle_spacing {
+                    accuracy.metric.clone()
+                } else {
+                    format!("{}_at_l0_{h}", accuracy.metric)
+                };
+                let error = *values.get(&key)?;
+                let counted: Vec<_> = runs
+                    .iter()
+                    .filter(|r| r.spacing == h && accuracy.runs.as_ref().is_none_or(|f| r.folder.contains(f.as_str())))
+                    .collect();
+                if counted.is_empty() {
+                    return None;
+                }
+                Some(ResolutionPoint {
+                    particle_spacing: h,
+                    error,
+                    wall_seconds: counted.iter().map(|r| r.wall_seconds).sum(),
+                    simulated_seconds: counted.iter().map(|r| r.simulated_time).fold(0.0, f64::max),
+                    n_fluid: counted.iter().map(|r| r.n_fluid).max().unwrap_or(0),
+                })
+            })
+            .collect()
+    });
+    let peers = match (&spec.accuracy, nested) {
+        (Some(accuracy), None) => read_peers(&options.root, accuracy, &mut notes),
+        _ => Vec::new(),
+    };
     let summary = main.as_ref().map(|m| &m.0.summary);
     let diverged = summary.is_some_and(|s| s.status == RunStatus::Diverged);
-    let tolerances = spec.tolerances_for(&method);
+    let mut tolerances = spec.tolerances_for(&method);
+    if let (None, None, Some(series)) = (nested, options.particle_spacing, cost.first_series.borrow().as_ref()) {
+        let file = golden::path(&case_dir, &method);
+        let settings = format!(
+            "{} l0 {} m to {} s",
+            if options.quick { "quick" } else { "full" },
+            scene.particle_spacing,
+            scene.end_time
+        );
+        let names: Vec<String> = scene.probes.iter().enumerate().map(|(k, p)| p.column_name(k)).collect();
+        if options.bless && options.quick {
+            golden::bless(&file, series, &names, &settings)
+                .map_err(|e| ValidationError::File { path: file.clone(), message: e.to_string() })?;
+            notes.push(format!("golden rewritten: {}", file.display()));
+        } else {
+            match golden::compare(&file, series, &names, &settings, spec.golden_tolerance) {
+                golden::Comparison::Compared(deviation, worst) => {
+                    values.insert("golden_deviation".to_string(), deviation);
+                    tolerances.insert("golden_deviation".to_string(), 1.0);
+                    if deviation > 1.0 {
+                        notes.push(format!(
+                            "regression: {worst} is off its golden by {:.1} × the {} tolerance",
+                            deviation, spec.golden_tolerance
+                        ));
+                    }
+                }
+                golden::Comparison::NotCompared(why) => notes.push(why),
+            }
+        }
+    }
     let last = cost.last.get();
     let mut record = Record {
         case: name.to_string(),
@@ -766,6 +1064,10 @@ pub fn run_case_until(
         simulated_time: summary.map_or(last.2, |s| s.simulated_time),
         metrics: values,
         tolerances,
+        accuracy_metric: spec.accuracy.as_ref().map(|a| a.metric.clone()),
+        resolution,
+        peers,
+        figures,
         passed: false,
         status: if diverged { Status::Diverged } else { Status::Evaluated },
         note: summary
@@ -779,6 +1081,20 @@ pub fn run_case_until(
     Ok(record)
 }
 
+/// One run of a record: what the accuracy study needs of it.
+struct RunRow {
+    /// Particle spacing [m].
+    spacing: f64,
+    /// Wall time [s].
+    wall_seconds: f64,
+    /// Simulated time [s].
+    simulated_time: f64,
+    /// Fluid particles.
+    n_fluid: usize,
+    /// Its folder name (selects the runs of one variant).
+    folder: String,
+}
+
 /// What the runs of one record cost, summed over all of them.
 #[derive(Default)]
 struct RunCost {
@@ -786,6 +1102,10 @@ struct RunCost {
     wall_seconds: std::cell::Cell<f64>,
     /// Particles, fluid particles and simulated time of the latest run.
     last: std::cell::Cell<(usize, usize, f64)>,
+    /// Each run of the record.
+    runs: std::cell::RefCell<Vec<RunRow>>,
+    /// The first run's diagnostics series (the regression golden's).
+    first_series: std::cell::RefCell<Option<silt_runner::ProbeSeries>>,
 }
 
 /// Builds and runs `scene` into `out_dir` (no frames), adding its cost to `cost`; returns the
@@ -808,6 +1128,15 @@ fn run_scene(
     cost.steps.set(cost.steps.get() + s.n_steps);
     cost.wall_seconds.set(cost.wall_seconds.get() + s.wall_seconds);
     cost.last.set((s.n_particles, s.n_fluid, s.simulated_time));
+    let folder = out_dir.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+    cost.runs.borrow_mut().push(RunRow {
+        spacing: scene.particle_spacing,
+        wall_seconds: s.wall_seconds,
+        simulated_time: s.simulated_time,
+        n_fluid: s.n_fluid,
+        folder,
+    });
+    cost.first_series.borrow_mut().get_or_insert_with(|| outcome.series.clone());
     Ok((outcome, n_initial))
 }
 

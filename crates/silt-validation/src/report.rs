@@ -2,6 +2,7 @@
 
 use crate::CaseSpec;
 use serde::Serialize;
+use silt_plot::{Chart, Mark, Series};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -41,6 +42,15 @@ pub struct Record {
     pub metrics: BTreeMap<String, f64>,
     /// Largest allowed value by metric name.
     pub tolerances: BTreeMap<String, f64>,
+    /// The metric on the accuracy–cost and convergence charts, if the case has one.
+    pub accuracy_metric: Option<String>,
+    /// That metric and the cost at each spacing of the case's study.
+    pub resolution: Vec<ResolutionPoint>,
+    /// Other codes' measured accuracy and cost on the same problem, for the chart.
+    pub peers: Vec<PeerPoint>,
+    /// Chart data: the measured quantity against its reference (not in the JSON).
+    #[serde(skip)]
+    pub figures: Vec<Figure>,
     /// Every toleranced metric within its tolerance, and the run did not diverge.
     pub passed: bool,
     /// Evaluated, diverged or reference missing.
@@ -63,6 +73,10 @@ impl Record {
             simulated_time: 0.0,
             metrics: BTreeMap::new(),
             tolerances: spec.tolerances_for(method),
+            accuracy_metric: spec.accuracy.as_ref().map(|a| a.metric.clone()),
+            resolution: Vec::new(),
+            peers: Vec::new(),
+            figures: Vec::new(),
             passed: false,
             status: Status::ReferenceMissing,
             note: Some(why),
@@ -73,6 +87,229 @@ impl Record {
     pub fn within_tolerances(&self) -> bool {
         self.tolerances.iter().all(|(name, tol)| self.metrics.get(name).is_some_and(|v| v.is_finite() && *v <= *tol))
     }
+}
+
+/// One point of the accuracy–cost and convergence charts.
+#[derive(Clone, Debug, Serialize)]
+pub struct ResolutionPoint {
+    /// Particle spacing [m].
+    pub particle_spacing: f64,
+    /// The case's accuracy metric at this spacing.
+    pub error: f64,
+    /// Wall time of the runs at this spacing that the metric comes from [s].
+    pub wall_seconds: f64,
+    /// Simulated time of those runs [s].
+    pub simulated_seconds: f64,
+    /// Fluid particles.
+    pub n_fluid: usize,
+}
+
+impl ResolutionPoint {
+    /// Wall seconds per simulated second.
+    pub fn cost(&self) -> f64 {
+        self.wall_seconds / self.simulated_seconds
+    }
+}
+
+/// Another code's measured point on the same problem.
+#[derive(Clone, Debug, Serialize)]
+pub struct PeerPoint {
+    /// Solver, scheme and spacing.
+    pub label: String,
+    /// Wall seconds per simulated second.
+    pub wall_seconds_per_simulated_second: f64,
+    /// The same error metric.
+    pub error: f64,
+    /// Threads it ran on.
+    pub threads: usize,
+}
+
+/// The data of one chart from one record; the records of a case share a chart by `key`.
+#[derive(Clone, Debug)]
+pub struct Figure {
+    /// Chart key within the case (file `<case>_<key>.png`).
+    pub key: String,
+    /// Title.
+    pub title: String,
+    /// x label with unit.
+    pub x_label: String,
+    /// y label with unit.
+    pub y_label: String,
+    /// The record's series (reference series repeat across records and are drawn once).
+    pub series: Vec<Series>,
+}
+
+const CHART_SIZE: (u32, u32) = (900, 620);
+
+fn write_chart(dir: &Path, stem: &str, chart: &Chart) -> std::io::Result<()> {
+    let fail = |e: silt_plot::PlotError| std::io::Error::other(e.to_string());
+    silt_plot::write_png(chart, &dir.join(format!("{stem}.png")), CHART_SIZE).map_err(fail)?;
+    silt_plot::write_svg(chart, &dir.join(format!("{stem}.svg")), CHART_SIZE).map_err(fail)
+}
+
+/// The points not beaten by another on both cost and error, by increasing cost.
+pub(crate) fn pareto_front(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut sorted: Vec<(f64, f64)> = points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+    sorted.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let mut front: Vec<(f64, f64)> = Vec::new();
+    for p in sorted {
+        if front.last().is_none_or(|last| p.1 < last.1) {
+            front.push(p);
+        }
+    }
+    front
+}
+
+fn log_point(cost: f64, error: f64) -> (f64, f64) {
+    if cost > 0.0 && error > 0.0 { (cost.log10(), error.log10()) } else { (f64::NAN, f64::NAN) }
+}
+
+/// Writes the charts and returns the markdown that embeds them.
+fn write_charts(dir: &Path, records: &[Record]) -> std::io::Result<String> {
+    let mut md = String::new();
+    let mut cases: Vec<&str> = records.iter().map(|r| r.case.as_str()).collect();
+    cases.dedup();
+    let evaluated = |case: &str| -> Vec<&Record> {
+        records.iter().filter(|r| r.case == case && r.status != Status::ReferenceMissing).collect()
+    };
+    // Accuracy against cost, all cases.
+    let mut overview = Chart {
+        title: "Accuracy against cost: each case's error at each spacing".into(),
+        x_label: "log₁₀ wall time per simulated second [s/s]".into(),
+        y_label: "log₁₀ error (each case's own metric)".into(),
+        ..Chart::default()
+    };
+    let mut convergence = Chart {
+        title: "Convergence: error against particle spacing".into(),
+        x_label: "log₁₀ particle spacing l0 [m]".into(),
+        y_label: "log₁₀ error".into(),
+        ..Chart::default()
+    };
+    let mut case_sections = String::new();
+    for case in &cases {
+        let runs = evaluated(case);
+        let mut chart = Chart {
+            x_label: "log₁₀ wall time per simulated second [s/s]".into(),
+            y_label: String::new(),
+            ..Chart::default()
+        };
+        let mut all_points = Vec::new();
+        for r in &runs {
+            let Some(metric) = &r.accuracy_metric else { continue };
+            if r.resolution.is_empty() {
+                continue;
+            }
+            chart.title = format!("{case}: {metric} against cost");
+            chart.y_label = format!("log₁₀ {metric}");
+            // Coarse to fine, so that each method's line runs from cheap to costly.
+            let mut resolution = r.resolution.clone();
+            resolution.sort_by(|a, b| b.particle_spacing.total_cmp(&a.particle_spacing));
+            let points: Vec<(f64, f64)> = resolution.iter().map(|p| log_point(p.cost(), p.error)).collect();
+            all_points.extend(resolution.iter().map(|p| (p.cost(), p.error)));
+            let spacings: Vec<String> = resolution.iter().map(|p| format!("{}", p.particle_spacing)).collect();
+            let name = format!("{} l0 {}", r.method, spacings.join(", "));
+            chart.series.push(Series { name: format!("{name} m"), points: points.clone(), mark: Mark::LinePoints });
+            overview.series.push(Series { name: format!("{case} {}", r.method), points, mark: Mark::LinePoints });
+            let spacing: Vec<(f64, f64)> = resolution.iter().map(|p| (p.particle_spacing, p.error)).collect();
+            let order = crate::metrics::observed_order(&spacing);
+            convergence.series.push(Series {
+                name: format!("{case} {} (order {order:.2})", r.method),
+                points: spacing.iter().map(|&(h, e)| log_point(h, e)).collect(),
+                mark: Mark::LinePoints,
+            });
+        }
+        let peers: Vec<&PeerPoint> = runs.iter().flat_map(|r| &r.peers).collect();
+        if !peers.is_empty() {
+            let mut seen = Vec::new();
+            for p in peers {
+                if seen.contains(&&p.label) {
+                    continue;
+                }
+                seen.push(&p.label);
+                chart.series.push(Series {
+                    name: format!("{} ({} thread)", p.label, p.threads),
+                    points: vec![log_point(p.wall_seconds_per_simulated_second, p.error)],
+                    mark: Mark::Points,
+                });
+            }
+        }
+        let mut lines = Vec::new();
+        if !all_points.is_empty() {
+            let front = pareto_front(&all_points);
+            chart.series.push(Series {
+                name: "Pareto front (ours)".into(),
+                points: front.iter().map(|&(c, e)| log_point(c, e)).collect(),
+                mark: Mark::LinePoints,
+            });
+            let stem = format!("accuracy_cost_{case}");
+            write_chart(dir, &stem, &chart)?;
+            lines.push(format!("![{case}: accuracy against cost]({stem}.png)"));
+        }
+        // The case's own charts: each key once, the series of all its records.
+        let mut keys: Vec<&str> = runs.iter().flat_map(|r| r.figures.iter().map(|f| f.key.as_str())).collect();
+        keys.sort();
+        keys.dedup();
+        for key in keys {
+            let mut chart = Chart::default();
+            for f in runs.iter().flat_map(|r| r.figures.iter().filter(|f| f.key == key)) {
+                chart.title.clone_from(&f.title);
+                chart.x_label.clone_from(&f.x_label);
+                chart.y_label.clone_from(&f.y_label);
+                for s in &f.series {
+                    if !chart.series.iter().any(|t| t.name == s.name) {
+                        chart.series.push(s.clone());
+                    }
+                }
+            }
+            let stem = format!("{case}_{key}");
+            write_chart(dir, &stem, &chart)?;
+            lines.push(format!("![{}]({stem}.png)", chart.title));
+        }
+        if !lines.is_empty() {
+            let _ = writeln!(case_sections, "\n### {case}\n");
+            for l in lines {
+                let _ = writeln!(case_sections, "{l}\n");
+            }
+        }
+    }
+    if !overview.series.is_empty() {
+        write_chart(dir, "accuracy_cost", &overview)?;
+        write_chart(dir, "convergence", &convergence)?;
+        let _ = writeln!(
+            md,
+            "\n## Accuracy against cost\n\nEach case's accuracy metric (in `validation.json`, \
+             `accuracy_metric`) at each spacing of its study, against the wall time per simulated \
+             second of the runs it comes from; per case, the Pareto front of both methods and, where \
+             measured, other codes on the same problem. SVG beside each PNG.\n\n\
+             ![accuracy against cost](accuracy_cost.png)\n\n## Convergence\n\n\
+             The fitted order is the least-squares slope of log error against log spacing.\n\n\
+             ![convergence](convergence.png)"
+        );
+    }
+    if !case_sections.is_empty() {
+        let _ = writeln!(md, "\n## Charts by case\n{case_sections}");
+    }
+    Ok(md)
+}
+
+/// The machine the report was made on: CPU model, cores, threads used, OS.
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!(
+        "{cpu}, {cores} cores available, {} rayon threads, {} {}",
+        rayon::current_num_threads(),
+        std::env::consts::OS,
+        std::env::consts::ARCH
+    )
 }
 
 /// For each case run with more than one method: its metrics side by side.
@@ -124,6 +361,12 @@ pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     std::fs::write(dir.join("validation.json"), serde_json::to_vec_pretty(records)?)?;
     let mut md = String::from("# Silt validation report\n\n");
+    let _ = writeln!(
+        md,
+        "Machine: {}. Wall times are of this machine and thread count; other codes' points \
+         (where shown) were measured on one thread of a machine of the same kind.\n",
+        machine()
+    );
     let _ = writeln!(md, "| case | method | l0 [m] | particles | steps | wall [s] | status | passed |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
     for r in records {
@@ -145,6 +388,7 @@ pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
         );
     }
     write_method_comparison(&mut md, records);
+    md.push_str(&write_charts(dir, records)?);
     for r in records {
         let _ =
             writeln!(md, "\n## {} ({})\n\n| metric | value | tolerance | ok |\n|---|---|---|---|", r.case, r.method);

@@ -7,7 +7,8 @@
 //!   methods (`DIR/stability.json`, `stability.md`, `stability_<sweep>.png/.svg`).
 //! - `bench`: runs the criterion benchmarks and prints particle-steps per second, then times the
 //!   whole dam break with each pressure method; `--filter F` runs only the criterion benchmarks
-//!   matching F, `--end-to-end [--sim-time T]` only the dam break.
+//!   matching F, `--end-to-end [--sim-time T]` only the dam break, `--modules` only the
+//!   overhead of the physics modules on a Newtonian step (compiled in against compiled out).
 //!
 //! The alias in `.cargo/config.toml` builds this in release mode, since validation runs physics.
 
@@ -79,6 +80,11 @@ enum Task {
         /// Simulated time of the end-to-end runs [s].
         #[arg(long, default_value_t = 1.0)]
         sim_time: f64,
+        /// Only the modules-overhead benchmark: the single-phase Newtonian dam-break step built
+        /// with the physics modules compiled in and compiled out, alternately, twice each; prints
+        /// the ratio of the medians (target ≤ 1.05).
+        #[arg(long)]
+        modules: bool,
     },
 }
 
@@ -88,6 +94,8 @@ fn workspace_root() -> PathBuf {
 
 fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<String>, bless: bool) -> ExitCode {
     let root = workspace_root();
+    // A summary of some cases only would drop the others from the kept copy.
+    let partial = !cases.is_empty() || !methods.is_empty();
     let names = if cases.is_empty() {
         match silt_validation::case_names(&root) {
             Ok(n) => n,
@@ -137,6 +145,16 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Strin
     if let Err(e) = silt_validation::write_reports(&report, &records) {
         eprintln!("error: cannot write the report in {}: {e}", report.display());
         return ExitCode::from(2);
+    }
+    if bless && !partial {
+        // `silt check` suggests spacings from this copy, so that a fresh clone has it.
+        let kept = root.join("validation").join(silt_validation::ACCURACY_FILE);
+        let summary = serde_json::to_vec_pretty(&silt_validation::accuracy_summary(&records)).unwrap_or_default();
+        if let Err(e) = std::fs::write(&kept, summary) {
+            eprintln!("error: cannot write {}: {e}", kept.display());
+            return ExitCode::from(2);
+        }
+        eprintln!("validate: accuracy summary rewritten: {}", kept.display());
     }
     // A case whose reference data is absent is neither passed nor failed: it is reported as such
     // and does not decide the exit code.
@@ -246,6 +264,51 @@ fn bench(filter: Option<String>) -> ExitCode {
     }
 }
 
+/// The median [ns] criterion last measured for `group/id`.
+fn criterion_median(root: &Path, group: &str, id: &str) -> Option<f64> {
+    let path = root.join("target").join("criterion").join(group).join(id).join("new").join("estimates.json");
+    let text = std::fs::read_to_string(path).ok()?;
+    serde_json::from_str::<serde_json::Value>(&text).ok()?["median"]["point_estimate"].as_f64()
+}
+
+fn modules_overhead() -> ExitCode {
+    let root = workspace_root();
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let (mut with, mut without) = (Vec::new(), Vec::new());
+    // Alternating, so that a change of machine load hits both builds alike.
+    for round in 0..4 {
+        let compiled_in = round % 2 == 1;
+        let mut cmd = Command::new(&cargo);
+        cmd.current_dir(&root).args(["bench", "-p", "silt-benches", "--bench", "modules"]);
+        if !compiled_in {
+            cmd.arg("--no-default-features");
+        }
+        match cmd.status() {
+            Ok(s) if s.success() => {}
+            other => {
+                eprintln!("error: cargo bench failed: {other:?}");
+                return ExitCode::from(1);
+            }
+        }
+        let id = if compiled_in { "dam_break_20k_compiled_in" } else { "dam_break_20k_compiled_out" };
+        let Some(median) = criterion_median(&root, "modules_overhead", id) else {
+            eprintln!("error: no criterion estimate for modules_overhead/{id}");
+            return ExitCode::from(1);
+        };
+        if compiled_in { with.push(median) } else { without.push(median) }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let ratio = mean(&with) / mean(&without);
+    println!(
+        "modules overhead: step {:.3} ms with the modules compiled in, {:.3} ms compiled out (medians {:?} / {:?} ms): ratio {ratio:.3} (target ≤ 1.05)",
+        mean(&with) * 1e-6,
+        mean(&without) * 1e-6,
+        with.iter().map(|x| (x * 1e-3).round() / 1e3).collect::<Vec<_>>(),
+        without.iter().map(|x| (x * 1e-3).round() / 1e3).collect::<Vec<_>>()
+    );
+    ExitCode::SUCCESS
+}
+
 /// The dam break at l0 = 0.01 m (20,000 fluid particles) under each method, timed whole, with its
 /// front and column-height errors against Martin & Moyce: cost and accuracy of the same run.
 fn end_to_end(sim_time: f64) -> ExitCode {
@@ -305,6 +368,7 @@ fn main() -> ExitCode {
     match Cli::parse().command {
         Task::Validate { quick, full: _, case, report, method, bless } => validate(quick, case, report, method, bless),
         Task::Stability { quick, report, sweep } => stability(quick, report, sweep),
+        Task::Bench { modules: true, .. } => modules_overhead(),
         Task::Bench { end_to_end: true, sim_time, .. } => end_to_end(sim_time),
         Task::Bench { filter: Some(f), .. } => bench(Some(f)),
         Task::Bench { sim_time, .. } => match bench(None) {

@@ -113,6 +113,81 @@ fn build(scene: &silt_scene::Scene, path: &std::path::Path) -> Result<silt_scene
     })
 }
 
+/// The accuracy summary of the validation cases, `validation/accuracy_cost.json` in the
+/// workspace that holds the scene (or the current directory's).
+fn accuracy_summary(scene_path: &std::path::Path) -> Option<Vec<serde_json::Value>> {
+    let start = std::fs::canonicalize(scene_path).ok().and_then(|p| p.parent().map(|d| d.to_path_buf()));
+    let cwd = std::env::current_dir().ok();
+    for dir in start.iter().chain(cwd.iter()) {
+        for ancestor in dir.ancestors() {
+            let file = ancestor.join("validation").join("accuracy_cost.json");
+            if let Ok(text) = std::fs::read_to_string(&file) {
+                return serde_json::from_str(&text).ok();
+            }
+        }
+    }
+    None
+}
+
+/// From the validation cases' accuracy–cost data, the coarsest spacing that met the tolerance on
+/// the validated case most like `scene` (same rheologies, then same pressure method), in
+/// spacings per that case's length scale.
+fn suggest_spacing(scene_path: &std::path::Path, scene: &silt_scene::Scene) -> Option<String> {
+    let Some(entries) = accuracy_summary(scene_path) else {
+        return Some("no accuracy–cost data (validation/accuracy_cost.json) found".into());
+    };
+    let mut ours: Vec<&str> = scene
+        .fluids
+        .iter()
+        .filter(|f| scene.regions.iter().any(|r| r.fluid == f.name))
+        .map(|f| f.rheology.name())
+        .collect();
+    ours.sort();
+    ours.dedup();
+    let method = scene.method_name();
+    let score = |e: &serde_json::Value| -> i32 {
+        let theirs: Vec<&str> =
+            e["rheologies"].as_array().map(|a| a.iter().filter_map(|v| v.as_str()).collect()).unwrap_or_default();
+        let rheology = if theirs == ours {
+            4
+        } else if theirs.iter().any(|t| ours.contains(t)) {
+            2
+        } else {
+            0
+        };
+        // The scene's own validation case first (if it still has the case's rheologies), then
+        // the same rheologies, then the same method.
+        8 * i32::from(rheology == 4 && e["case"].as_str() == Some(scene.name.as_str()))
+            + rheology
+            + i32::from(e["method"].as_str() == Some(method))
+    };
+    let best = entries
+        .iter()
+        .filter(|e| e["tolerance"].as_f64().is_some() && e["length_scale"].as_f64().is_some())
+        .filter(|e| score(e) >= 2)
+        .max_by_key(|e| score(e))?;
+    let (case, metric) = (best["case"].as_str()?, best["metric"].as_str()?);
+    let (tolerance, length) = (best["tolerance"].as_f64()?, best["length_scale"].as_f64()?);
+    let points: Vec<(f64, f64, f64)> = best["points"]
+        .as_array()?
+        .iter()
+        .filter_map(|p| Some((p[0].as_f64()?, p[1].as_f64()?, p[2].as_f64()?)))
+        .collect();
+    let met = points.iter().filter(|p| p.1 <= tolerance).max_by(|a, b| a.0.total_cmp(&b.0));
+    let theirs: Vec<&str> = best["rheologies"].as_array()?.iter().filter_map(|v| v.as_str()).collect();
+    let about = format!("the validated case `{case}` ({}, {})", best["method"].as_str()?, theirs.join(" + "));
+    Some(match met {
+        Some(&(h, error, cost)) => format!(
+            "{about} met {metric} ≤ {tolerance} at l0 = {h} m, the coarsest of its spacings that did ({error:.3}; \
+             {cost:.2} s per simulated s): {:.0} spacings across its length scale {length} m; use at least as many \
+             across yours (this scene: l0 = {} m)",
+            length / h,
+            scene.particle_spacing
+        ),
+        None => format!("{about} did not meet {metric} ≤ {tolerance} at any spacing tried; see its validation record"),
+    })
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // faer's own threads are not faster on small machines (CRATES.md); rayon runs the particle
@@ -160,6 +235,9 @@ fn main() -> ExitCode {
                     d.memory_bytes_per_particle
                 );
                 println!("modules          {}", d.modules.join(", "));
+                if let Some(line) = suggest_spacing(&path, &scene) {
+                    println!("spacing advice   {line}");
+                }
                 for w in &d.warnings {
                     println!("warning: {w}");
                 }

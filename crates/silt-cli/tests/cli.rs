@@ -44,9 +44,29 @@ fn check_prints_derived_quantities() {
     let out = silt(&["check", "cases/dam_break.ron"]);
     assert_eq!(out.status.code(), Some(0));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    for word in ["5000 fluid", "n0", "lambda", "sound speed c0   63.000", "memory"] {
+    for word in ["5000 fluid", "n0", "lambda", "sound speed c0   63.000", "memory", "modules          pressure: wc"] {
         assert!(stdout.contains(word), "missing {word}: {stdout}");
     }
+    // The advice comes from the shipped accuracy–cost data of the dam break's own case.
+    assert!(stdout.contains("spacing advice   the validated case `dam_break` (wc, Newtonian)"), "{stdout}");
+    assert!(!stdout.contains("warning"), "{stdout}");
+}
+
+#[test]
+fn check_warns_where_a_scene_asks_for_more_than_it_uses() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(root().join("cases/two_layer_rest.ron")).unwrap();
+    // Both layers water: the sediment (μ(I)) has no particle, and the effective friction
+    // pressure has nothing to act on.
+    let text = text.replace("(fluid: \"sediment\", shape:", "(fluid: \"water\", shape:");
+    let scene = write_scene(dir.path(), "unused.ron", &text);
+    let out = silt(&["check", &scene]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("warning: fluids[1] `sediment` has no particle"), "{stdout}");
+    assert!(stdout.contains("warning: physics.friction_pressure is Effective"), "{stdout}");
+    let modules = stdout.lines().find(|l| l.starts_with("modules")).unwrap();
+    assert!(!modules.contains("μ(I)") && !modules.contains("friction"), "not modules when unused: {modules}");
 }
 
 #[test]

@@ -182,6 +182,9 @@ pub enum SetupError {
     /// A boundary particle refers to a body that does not exist.
     #[error("boundary particle refers to body {0}, but only {1} bodies are defined")]
     UnknownBody(u32, usize),
+    /// The scene needs a physics module this build was compiled without.
+    #[error("this build of Silt has the physics modules compiled out (feature `modules`), and the scene needs {0}")]
+    ModuleCompiledOut(String),
 }
 
 /// Figures of one step, for diagnostics.
@@ -314,6 +317,23 @@ impl Simulation {
             particles.body.iter().zip(&particles.kind).find(|(b, k)| k.is_boundary() && b.0 as usize >= bodies.len())
         {
             return Err(SetupError::UnknownBody(b.0.0, bodies.len()));
+        }
+        if !cfg!(feature = "modules") {
+            let densities: Vec<Real> = phases.iter().map(|ph| ph.rest_density).collect();
+            let needs = if phases.iter().any(|ph| ph.material.needs_strain_rate()) {
+                Some("a non-Newtonian rheology")
+            } else if params.turbulence.is_some() {
+                Some("turbulence")
+            } else if params.viscous_solver != ViscousSolver::Explicit {
+                Some("the implicit viscous solve")
+            } else if densities.iter().any(|&rho| rho != densities[0]) {
+                Some("a second phase of another density")
+            } else {
+                None
+            };
+            if let Some(what) = needs {
+                return Err(SetupError::ModuleCompiledOut(what.to_string()));
+            }
         }
         let weight = params.kernel.with_radius(params.influence_radius);
         let reference = Reference::from_lattice(&weight, params.particle_spacing);
@@ -565,7 +585,9 @@ impl Simulation {
     /// Whether the viscosity of fluid particles depends on the flow (a strain-rate dependent law
     /// or turbulence), so that it is recomputed every step.
     fn viscosity_follows_flow(&self) -> bool {
-        self.params.turbulence.is_some() || self.phases.iter().any(|ph| ph.material.needs_strain_rate())
+        // A constant, so that a build without the modules drops the strain-rate pass entirely.
+        cfg!(feature = "modules")
+            && (self.params.turbulence.is_some() || self.phases.iter().any(|ph| ph.material.needs_strain_rate()))
     }
 
     /// Effective viscosity of every fluid particle from its strain rate and pressure at x^k:
@@ -760,8 +782,10 @@ impl Simulation {
             self.update_viscosity();
         }
         let implicit = match self.params.viscous_solver {
-            ViscousSolver::Implicit { tolerance, max_iterations } => Some((tolerance, max_iterations)),
-            ViscousSolver::Explicit => None,
+            ViscousSolver::Implicit { tolerance, max_iterations } if cfg!(feature = "modules") => {
+                Some((tolerance, max_iterations))
+            }
+            _ => None,
         };
         if implicit.is_some() {
             force.par_iter_mut().for_each(|f| *f = Vec2::zeros());

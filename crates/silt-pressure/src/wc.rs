@@ -78,6 +78,10 @@ impl WeaklyCompressible {
     /// `ρ̄` of every particle into `self.smoothed_density`; false (nothing computed) when all
     /// fluid and wall particles share one rest density.
     fn smooth_density(&mut self, input: &PressureInput<'_>) -> bool {
+        // Without the modules there is one density (the coupling refuses others): no scan.
+        if !cfg!(feature = "modules") {
+            return false;
+        }
         let movable = |k: Kind| k != Kind::Dummy;
         let mut densities =
             input.kind.iter().zip(input.rest_density).filter(|(k, _)| movable(**k)).map(|(_, rho)| *rho);

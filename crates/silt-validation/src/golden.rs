@@ -44,7 +44,8 @@ pub fn bless(file: &Path, series: &ProbeSeries, probe_names: &[String], settings
     );
     let _ = writeln!(text, "time_s,{}", cols.iter().map(|c| c.0.as_str()).collect::<Vec<_>>().join(","));
     for &k in &rows {
-        let _ = write!(text, "{:.9e}", series.time[k]);
+        // Times exactly (shortest round-trip form), so that the last row falls on the run's end.
+        let _ = write!(text, "{:e}", series.time[k]);
         for (_, values) in &cols {
             let _ = write!(text, ",{:.9e}", values[k]);
         }
@@ -123,6 +124,9 @@ pub fn compare(
             if !expected.is_finite() {
                 continue;
             }
+            // A time a rounding past the run's end is its end.
+            let end = series.time.last().copied().unwrap_or(f64::NAN);
+            let t = if t > end && t - end <= 1e-9 * end.abs().max(1.0) { end } else { t };
             let deviation = match interpolate(&series.time, values, t) {
                 Some(v) if v.is_finite() => (v - expected).abs() / (tolerance * scale),
                 _ => f64::INFINITY,
@@ -168,6 +172,11 @@ mod tests {
             Comparison::NotCompared(why) => panic!("{why}"),
         }
         assert!(matches!(compare(&file, &series(1.0), &names, "full", 0.02), Comparison::NotCompared(_)));
+        // A run ending at a time that nine digits would round up still meets its own golden.
+        let mut odd = series(1.0);
+        odd.time.iter_mut().for_each(|t| *t *= 1.2000220585613357 / 1.99);
+        bless(&file, &odd, &names, "odd").unwrap();
+        assert!(matches!(compare(&file, &odd, &names, "odd", 0.02), Comparison::Compared(d, _) if d < 1e-6));
         assert!(matches!(
             compare(&dir.path().join("absent.csv"), &series(1.0), &names, "x", 0.02),
             Comparison::NotCompared(_)

@@ -13,7 +13,9 @@ pub mod metrics;
 mod report;
 pub mod stability;
 
-pub use report::{Figure, Record, ResolutionPoint, Status, write_reports};
+pub use report::{
+    ACCURACY_FILE, AccuracyEntry, Figure, Record, ResolutionPoint, Status, accuracy_summary, write_reports,
+};
 use silt_plot::{Mark, Series};
 
 use serde::{Deserialize, Serialize};
@@ -71,6 +73,11 @@ pub struct Accuracy {
     /// column named like `metric`.
     #[serde(default)]
     pub peers: Option<PathBuf>,
+    /// The case's characteristic length [m] (a column's width, a layer's depth): `silt check`
+    /// suggests a spacing for a similar scene as this length over the number of spacings that
+    /// met the tolerance here.
+    #[serde(default)]
+    pub length_scale: Option<f64>,
 }
 
 /// Reads the peers' points of `accuracy` (empty with a note when the file is absent).
@@ -1067,6 +1074,18 @@ fn run_case_in(
         accuracy_metric: spec.accuracy.as_ref().map(|a| a.metric.clone()),
         resolution,
         peers,
+        rheologies: {
+            let mut names: Vec<String> = scene
+                .fluids
+                .iter()
+                .filter(|f| scene.regions.iter().any(|r| r.fluid == f.name))
+                .map(|f| f.rheology.name().to_string())
+                .collect();
+            names.sort();
+            names.dedup();
+            names
+        },
+        length_scale: spec.accuracy.as_ref().and_then(|a| a.length_scale),
         figures,
         passed: false,
         status: if diverged { Status::Diverged } else { Status::Evaluated },

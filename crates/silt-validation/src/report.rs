@@ -48,6 +48,12 @@ pub struct Record {
     pub resolution: Vec<ResolutionPoint>,
     /// Other codes' measured accuracy and cost on the same problem, for the chart.
     pub peers: Vec<PeerPoint>,
+    /// The rheologies of the case's fluids (`Newtonian`, `μ(I)`, ...), for finding a similar
+    /// case to a user's scene.
+    pub rheologies: Vec<String>,
+    /// The case's characteristic length [m] (column width, depth), which relates its spacings
+    /// to another scene's.
+    pub length_scale: Option<f64>,
     /// Chart data: the measured quantity against its reference (not in the JSON).
     #[serde(skip)]
     pub figures: Vec<Figure>,
@@ -76,6 +82,8 @@ impl Record {
             accuracy_metric: spec.accuracy.as_ref().map(|a| a.metric.clone()),
             resolution: Vec::new(),
             peers: Vec::new(),
+            rheologies: Vec::new(),
+            length_scale: spec.accuracy.as_ref().and_then(|a| a.length_scale),
             figures: Vec::new(),
             passed: false,
             status: Status::ReferenceMissing,
@@ -87,6 +95,49 @@ impl Record {
     pub fn within_tolerances(&self) -> bool {
         self.tolerances.iter().all(|(name, tol)| self.metrics.get(name).is_some_and(|v| v.is_finite() && *v <= *tol))
     }
+}
+
+/// File name of the accuracy summary that `silt check` reads (`validation/accuracy_cost.json` in
+/// the repository, rewritten by `--bless`).
+pub const ACCURACY_FILE: &str = "accuracy_cost.json";
+
+/// One case × method of the accuracy summary.
+#[derive(Clone, Debug, Serialize)]
+pub struct AccuracyEntry {
+    /// Case.
+    pub case: String,
+    /// Pressure method.
+    pub method: String,
+    /// The case's rheologies.
+    pub rheologies: Vec<String>,
+    /// Its characteristic length [m].
+    pub length_scale: Option<f64>,
+    /// The accuracy metric.
+    pub metric: String,
+    /// Its tolerance, if it has one.
+    pub tolerance: Option<f64>,
+    /// `(spacing [m], error, wall seconds per simulated second)` at each spacing.
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+/// The accuracy–cost data of the records, for `silt check`'s spacing suggestion.
+pub fn accuracy_summary(records: &[Record]) -> Vec<AccuracyEntry> {
+    records
+        .iter()
+        .filter(|r| !r.resolution.is_empty())
+        .filter_map(|r| {
+            let metric = r.accuracy_metric.clone()?;
+            Some(AccuracyEntry {
+                case: r.case.clone(),
+                method: r.method.clone(),
+                rheologies: r.rheologies.clone(),
+                length_scale: r.length_scale,
+                tolerance: r.tolerances.get(&metric).copied(),
+                metric,
+                points: r.resolution.iter().map(|p| (p.particle_spacing, p.error, p.cost())).collect(),
+            })
+        })
+        .collect()
 }
 
 /// One point of the accuracy–cost and convergence charts.
@@ -360,6 +411,7 @@ fn write_method_comparison(md: &mut String, records: &[Record]) {
 pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     std::fs::write(dir.join("validation.json"), serde_json::to_vec_pretty(records)?)?;
+    std::fs::write(dir.join(ACCURACY_FILE), serde_json::to_vec_pretty(&accuracy_summary(records))?)?;
     let mut md = String::from("# Silt validation report\n\n");
     let _ = writeln!(
         md,

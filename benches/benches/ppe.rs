@@ -37,6 +37,7 @@ fn ppe(c: &mut Criterion) {
             rest_density: &p.density,
             kind: &p.kind,
             dt: 5e-4,
+            uniform_density: None,
         };
         let label = format!("{}k", n / 1000);
         group.throughput(Throughput::Elements(p.len() as u64));

@@ -81,7 +81,7 @@ enum Task {
         #[arg(long, default_value_t = 1.0)]
         sim_time: f64,
         /// Only the modules-overhead benchmark: the single-phase Newtonian dam-break step built
-        /// with the physics modules compiled in and compiled out, alternately, twice each; prints
+        /// with the physics modules compiled in and compiled out, alternately, four times each; prints
         /// the ratio of the medians (target ≤ 1.05).
         #[arg(long)]
         modules: bool,
@@ -275,8 +275,9 @@ fn modules_overhead() -> ExitCode {
     let root = workspace_root();
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let (mut with, mut without) = (Vec::new(), Vec::new());
-    // Alternating, so that a change of machine load hits both builds alike.
-    for round in 0..4 {
+    // Alternating, so that a change of machine load hits both builds alike; the ratio is of the
+    // medians over the rounds (each round's own figure is criterion's median).
+    for round in 0..8 {
         let compiled_in = round % 2 == 1;
         let mut cmd = Command::new(&cargo);
         cmd.current_dir(&root).args(["bench", "-p", "silt-benches", "--bench", "modules"]);
@@ -297,12 +298,17 @@ fn modules_overhead() -> ExitCode {
         };
         if compiled_in { with.push(median) } else { without.push(median) }
     }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-    let ratio = mean(&with) / mean(&without);
+    let median = |v: &[f64]| {
+        let mut sorted = v.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let n = sorted.len();
+        if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) }
+    };
+    let ratio = median(&with) / median(&without);
     println!(
         "modules overhead: step {:.3} ms with the modules compiled in, {:.3} ms compiled out (medians {:?} / {:?} ms): ratio {ratio:.3} (target ≤ 1.05)",
-        mean(&with) * 1e-6,
-        mean(&without) * 1e-6,
+        median(&with) * 1e-6,
+        median(&without) * 1e-6,
         with.iter().map(|x| (x * 1e-3).round() / 1e3).collect::<Vec<_>>(),
         without.iter().map(|x| (x * 1e-3).round() / 1e3).collect::<Vec<_>>()
     );

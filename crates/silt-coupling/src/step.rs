@@ -858,6 +858,13 @@ impl Simulation {
             rest_density: &self.particles.density,
             kind: &self.particles.kind,
             dt,
+            // Walls take the first phase's density, so one density over the phases is one over
+            // every particle.
+            uniform_density: self
+                .phases
+                .iter()
+                .all(|ph| ph.rest_density == self.phases[0].rest_density)
+                .then(|| self.phases[0].rest_density),
         };
         let solved = self.pressure.solve(&input, &mut pressure);
         self.particles.pressure = pressure;

@@ -33,6 +33,10 @@ pub struct PressureInput<'a> {
     pub kind: &'a [Kind],
     /// Time step Δt [s].
     pub dt: Real,
+    /// `Some(ρ)` when the caller knows that every fluid and wall particle has rest density ρ
+    /// (from its materials), which spares a solver the scan for a second density; `None` when
+    /// they differ or it is not known.
+    pub uniform_density: Option<Real>,
 }
 
 /// What one pressure solve reports (written to `diagnostics.csv`).

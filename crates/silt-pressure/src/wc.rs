@@ -79,7 +79,7 @@ impl WeaklyCompressible {
     /// fluid and wall particles share one rest density.
     fn smooth_density(&mut self, input: &PressureInput<'_>) -> bool {
         // Without the modules there is one density (the coupling refuses others): no scan.
-        if !cfg!(feature = "modules") {
+        if !cfg!(feature = "modules") || input.uniform_density.is_some() {
             return false;
         }
         let movable = |k: Kind| k != Kind::Dummy;

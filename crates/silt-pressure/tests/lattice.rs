@@ -50,7 +50,15 @@ fn stencil(s: &Setup) -> Stencil<'_, KernelWeight> {
 
 /// The solver input for a set-up at rest with the given n* and densities.
 fn input<'a>(s: &'a Setup, n: &'a [Real], velocity: &'a [Vec2], density: &'a [Real], dt: Real) -> PressureInput<'a> {
-    PressureInput { stencil: stencil(s), number_density: n, velocity, rest_density: density, kind: &s.kind, dt }
+    PressureInput {
+        stencil: stencil(s),
+        number_density: n,
+        velocity,
+        rest_density: density,
+        kind: &s.kind,
+        dt,
+        uniform_density: None,
+    }
 }
 
 #[test]

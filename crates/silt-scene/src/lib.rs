@@ -14,7 +14,7 @@ mod error;
 mod types;
 
 pub use build::{Built, DerivedQuantities};
-pub use error::SceneError;
+pub use error::{Invalid, SceneError};
 pub use types::*;
 
 use std::path::Path;

@@ -10,7 +10,7 @@
 
 pub mod golden;
 pub mod metrics;
-mod report;
+pub(crate) mod report;
 pub mod stability;
 
 pub use report::{
@@ -466,15 +466,22 @@ fn pressure_scatter(outcome: &silt_runner::RunOutcome) -> Vec<(f64, f64)> {
     fluid.iter().step_by(stride).map(|&i| (p.pressure[i], p.position[i].y)).collect()
 }
 
+/// A chart's data from one record.
+fn figure(key: &str, title: &str, x_label: &str, y_label: &str, series: Vec<Series>) -> Figure {
+    Figure {
+        key: key.to_string(),
+        title: title.to_string(),
+        x_label: x_label.to_string(),
+        y_label: y_label.to_string(),
+        series,
+    }
+}
+
 /// The particles' pressure over height at the end of a run, against `exact`.
 fn pressure_figure(case: &str, method: &str, outcome: &silt_runner::RunOutcome, exact: Series) -> Figure {
-    Figure {
-        key: "pressure_profile".into(),
-        title: format!("{case}: pressure at the end"),
-        x_label: "pressure [Pa]".into(),
-        y_label: "height y [m]".into(),
-        series: vec![dots(sim(method, "particles"), pressure_scatter(outcome)), exact],
-    }
+    let title = format!("{case}: pressure at the end");
+    let scatter = dots(sim(method, "particles"), pressure_scatter(outcome));
+    figure("pressure_profile", &title, "pressure [Pa]", "height y [m]", vec![scatter, exact])
 }
 
 /// As [`run_case_until`]; `nested` is the run folder of a refinement run of the generic study
@@ -500,10 +507,7 @@ fn run_case_in(
         scene.end_time = t;
     }
     if let Some(m) = method {
-        scene = scene.with_pressure_method(m).map_err(|e| {
-            let source = std::fs::read_to_string(&scene_path).unwrap_or_default();
-            ValidationError::Scene(e.locate(&scene_path, &source))
-        })?;
+        scene = scene.with_pressure_method(m).map_err(|e| scene_error(&scene_path, e))?;
     }
     let method = scene.method_name().to_string();
     let case_dir = options.root.join("validation").join(name);
@@ -537,13 +541,6 @@ fn run_case_in(
         .map(Path::to_path_buf)
         .unwrap_or_else(|| options.report_dir.join("runs").join(format!("{name}_{method}")));
     let mut figures: Vec<Figure> = Vec::new();
-    let figure = |key: &str, title: &str, x_label: &str, y_label: &str, series: Vec<Series>| Figure {
-        key: key.to_string(),
-        title: title.to_string(),
-        x_label: x_label.to_string(),
-        y_label: y_label.to_string(),
-        series,
-    };
     // Every run of the record (the case's own, variants, refinement) counts in its cost. The
     // checks that run their own variants (slopes, aspect ratios) skip the scene's own run.
     let cost = RunCost::default();
@@ -1114,9 +1111,15 @@ struct RunRow {
     folder: String,
 }
 
+/// A scene problem found after loading (an override, the build), placed in its file.
+pub(crate) fn scene_error(scene_path: &Path, e: silt_scene::Invalid) -> ValidationError {
+    let source = std::fs::read_to_string(scene_path).unwrap_or_default();
+    ValidationError::Scene(e.locate(scene_path, &source))
+}
+
 /// What the runs of one record cost, summed over all of them.
 #[derive(Default)]
-struct RunCost {
+pub(crate) struct RunCost {
     steps: std::cell::Cell<u64>,
     wall_seconds: std::cell::Cell<f64>,
     /// Particles, fluid particles and simulated time of the latest run.
@@ -1129,17 +1132,14 @@ struct RunCost {
 
 /// Builds and runs `scene` into `out_dir` (no frames), adding its cost to `cost`; returns the
 /// outcome and the initial particle count.
-fn run_scene(
+pub(crate) fn run_scene(
     scene: &silt_scene::Scene,
     scene_path: &Path,
     out_dir: &Path,
     progress: bool,
     cost: &RunCost,
 ) -> Result<(silt_runner::RunOutcome, usize), ValidationError> {
-    let built = scene.build().map_err(|e| {
-        let source = std::fs::read_to_string(scene_path).unwrap_or_default();
-        ValidationError::Scene(e.locate(scene_path, &source))
-    })?;
+    let built = scene.build().map_err(|e| scene_error(scene_path, e))?;
     let n_initial = built.simulation.particles.len();
     let run_options = RunOptions { progress, write_frames: false, checkpoints: false, ..RunOptions::new(out_dir) };
     let outcome = silt_runner::run(scene, scene_path, built.simulation, built.derived, &run_options)?;

@@ -192,10 +192,11 @@ pub struct Figure {
 
 const CHART_SIZE: (u32, u32) = (900, 620);
 
-fn write_chart(dir: &Path, stem: &str, chart: &Chart) -> std::io::Result<()> {
+/// Writes `chart` as `<dir>/<stem>.png` and `.svg` of `size` pixels.
+pub(crate) fn write_chart(dir: &Path, stem: &str, chart: &Chart, size: (u32, u32)) -> std::io::Result<()> {
     let fail = |e: silt_plot::PlotError| std::io::Error::other(e.to_string());
-    silt_plot::write_png(chart, &dir.join(format!("{stem}.png")), CHART_SIZE).map_err(fail)?;
-    silt_plot::write_svg(chart, &dir.join(format!("{stem}.svg")), CHART_SIZE).map_err(fail)
+    silt_plot::write_png(chart, &dir.join(format!("{stem}.png")), size).map_err(fail)?;
+    silt_plot::write_svg(chart, &dir.join(format!("{stem}.svg")), size).map_err(fail)
 }
 
 /// The points not beaten by another on both cost and error, by increasing cost.
@@ -293,7 +294,7 @@ fn write_charts(dir: &Path, records: &[Record]) -> std::io::Result<String> {
                 mark: Mark::LinePoints,
             });
             let stem = format!("accuracy_cost_{case}");
-            write_chart(dir, &stem, &chart)?;
+            write_chart(dir, &stem, &chart, CHART_SIZE)?;
             lines.push(format!("![{case}: accuracy against cost]({stem}.png)"));
         }
         // The case's own charts: each key once, the series of all its records.
@@ -313,7 +314,7 @@ fn write_charts(dir: &Path, records: &[Record]) -> std::io::Result<String> {
                 }
             }
             let stem = format!("{case}_{key}");
-            write_chart(dir, &stem, &chart)?;
+            write_chart(dir, &stem, &chart, CHART_SIZE)?;
             lines.push(format!("![{}]({stem}.png)", chart.title));
         }
         if !lines.is_empty() {
@@ -324,8 +325,8 @@ fn write_charts(dir: &Path, records: &[Record]) -> std::io::Result<String> {
         }
     }
     if !overview.series.is_empty() {
-        write_chart(dir, "accuracy_cost", &overview)?;
-        write_chart(dir, "convergence", &convergence)?;
+        write_chart(dir, "accuracy_cost", &overview, CHART_SIZE)?;
+        write_chart(dir, "convergence", &convergence, CHART_SIZE)?;
         let _ = writeln!(
             md,
             "\n## Accuracy against cost\n\nEach case's accuracy metric (in `validation.json`, \

@@ -18,9 +18,10 @@
 
 use crate::ValidationError;
 use serde::Serialize;
+use silt_operators::Stencil;
 use silt_particles::{Kind, NeighbourList, NeighbourSearch};
 use silt_plot::{Chart, Mark, Series};
-use silt_runner::{RunOptions, RunStatus};
+use silt_runner::RunStatus;
 use silt_scene::Scene;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -89,12 +90,7 @@ pub fn classify(
     pressure_scale: f64,
     progress: bool,
 ) -> Result<Classified, ValidationError> {
-    let built = scene.build().map_err(|e| {
-        let source = std::fs::read_to_string(scene_path).unwrap_or_default();
-        ValidationError::Scene(e.locate(scene_path, &source))
-    })?;
-    let run_options = RunOptions { progress, write_frames: false, checkpoints: false, ..RunOptions::new(out_dir) };
-    let outcome = silt_runner::run(scene, scene_path, built.simulation, built.derived, &run_options)?;
+    let (outcome, _) = crate::run_scene(scene, scene_path, out_dir, progress, &crate::RunCost::default())?;
     let s = &outcome.summary;
     let noise = pressure_noise(&outcome.simulation, pressure_scale);
     let class = match s.status {
@@ -232,38 +228,36 @@ pub struct StabilityOptions {
 pub fn pressure_noise(sim: &silt_coupling::Simulation, pressure_scale: f64) -> f64 {
     let p = &sim.particles;
     let reference = sim.reference();
-    let radius = reference.influence_radius;
-    // The domain box, not the particles' extent: a diverged state may hold a particle far away
-    // (it is then binned at the border and meets no one).
-    let (lo, hi) = sim.params().domain;
     if p.is_empty() {
         return f64::NAN;
     }
-    let pad = silt_math::Vec2::repeat(radius);
-    let mut search = NeighbourSearch::new(lo - pad, hi + pad, radius);
+    // The domain box, not the particles' extent: a diverged state may hold a particle far away
+    // (it is then binned at the border and meets no one). Periodic along x as the run was.
+    let (lo, hi) = sim.params().domain;
+    let pad = silt_math::Vec2::repeat(reference.influence_radius);
+    let mut search = if sim.params().periodic_x {
+        NeighbourSearch::periodic_x(
+            silt_math::Vec2::new(lo.x, lo.y - pad.y),
+            silt_math::Vec2::new(hi.x, hi.y + pad.y),
+            reference.influence_radius,
+        )
+    } else {
+        NeighbourSearch::new(lo - pad, hi + pad, reference.influence_radius)
+    };
     let mut list = NeighbourList::new();
     search.build(&p.position, &mut list);
-    let weight = sim.weight();
+    let stencil = Stencil { neighbours: &list, positions: &p.position, weight: sim.weight(), reference };
+    let usable = |i: usize| p.kind[i] == Kind::Fluid && p.pressure[i].is_finite();
     let (mut sum, mut count) = (0.0, 0usize);
-    for i in 0..p.len() {
-        if p.kind[i] != Kind::Fluid || p.number_density[i] < 0.97 * reference.n0 || !p.pressure[i].is_finite() {
-            continue;
-        }
+    for i in (0..p.len()).filter(|&i| usable(i) && p.number_density[i] >= 0.97 * reference.n0) {
+        // Fluid neighbours only: wall particles carry a boundary pressure of their own.
         let (mut weighted, mut total) = (0.0, 0.0);
-        for &j in list.of(i) {
-            let j = j as usize;
-            // Fluid neighbours only: wall particles carry a boundary pressure of their own.
-            if p.kind[j] != Kind::Fluid || !p.pressure[j].is_finite() {
-                continue;
+        stencil.for_each_pair(i, |j, _, _, w| {
+            if usable(j) {
+                weighted += w * p.pressure[j];
+                total += w;
             }
-            let r = (p.position[j] - p.position[i]).norm();
-            if !(r > 0.0 && r < radius) {
-                continue;
-            }
-            let w = silt_operators::Weight::weight(&weight, r);
-            weighted += w * p.pressure[j];
-            total += w;
-        }
+        });
         if total > 0.0 {
             let d = p.pressure[i] - weighted / total;
             sum += d * d;
@@ -293,10 +287,7 @@ pub fn run_stability(options: &StabilityOptions) -> Result<Vec<StabilityRun>, Va
                         max.1 = min.1 + 2.0 * (max.0 - min.0);
                     }
                 }
-                scene = scene.with_pressure_method(method).map_err(|e| {
-                    let source = std::fs::read_to_string(&path).unwrap_or_default();
-                    ValidationError::Scene(e.locate(&path, &source))
-                })?;
+                scene = scene.with_pressure_method(method).map_err(|e| crate::scene_error(&path, e))?;
                 (sweep.apply)(&mut scene, value);
                 let out_dir = options.report_dir.join("runs").join(format!("{}_{method}_{value}", sweep.name));
                 let outcome = classify(&scene, &path, &out_dir, sweep.pressure_scale, options.progress)?;
@@ -379,9 +370,7 @@ pub fn write_stability_report(dir: &Path, runs: &[StabilityRun]) -> std::io::Res
             points: vec![(lo, NOISE_BOUND.log10()), (hi, NOISE_BOUND.log10())],
             mark: Mark::Line,
         });
-        let fail = |e: silt_plot::PlotError| std::io::Error::other(e.to_string());
-        silt_plot::write_png(&chart, &dir.join(format!("stability_{name}.png")), (900, 560)).map_err(fail)?;
-        silt_plot::write_svg(&chart, &dir.join(format!("stability_{name}.svg")), (900, 560)).map_err(fail)?;
+        crate::report::write_chart(dir, &format!("stability_{name}"), &chart, (900, 560))?;
         let _ = writeln!(md, "## {name}: {parameter}\n\n![{name}](stability_{name}.png)\n");
         let _ = writeln!(md, "| method | value | class | noise | steps | reason |\n|---|---|---|---|---|---|");
         for r in &of_sweep {

@@ -31,6 +31,7 @@ fn ppe(c: &mut Criterion) {
             rest_density: &p.density,
             kind: &p.kind,
             dt: 5e-4,
+            gravity: silt_math::vec2(0.0, -9.81),
             uniform_density: None,
             prescribed: None,
         };

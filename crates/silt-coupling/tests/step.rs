@@ -83,6 +83,7 @@ fn column_with(gate: Option<Motion>, gradient: PressureGradient, turbulence: Opt
     let pressure = PressureScheme::WeaklyCompressible(WcParams {
         sound_speed: SoundSpeed::FromMaxSpeed(3.5),
         clamp_negative: true,
+        wall_pressure: Default::default(),
     });
     let gradient_ok = if gradient == PressureGradient::Conservative {
         params
@@ -224,8 +225,11 @@ fn a_reference_of_another_kernel_is_refused() {
     let r_e = params.reference.influence_radius;
     params.reference =
         Reference::from_lattice(&Kernel::Wendland1995.with_radius(r_e), params.reference.particle_spacing);
-    let pressure =
-        PressureScheme::WeaklyCompressible(WcParams { sound_speed: SoundSpeed::Given(35.0), clamp_negative: true });
+    let pressure = PressureScheme::WeaklyCompressible(WcParams {
+        sound_speed: SoundSpeed::Given(35.0),
+        clamp_negative: true,
+        wall_pressure: Default::default(),
+    });
     let bodies = vec![BodyState { motion: Motion::Fixed, present: true }];
     let error = Simulation::new(sim.particles.clone(), sim.phases().to_vec(), bodies, params, pressure.build()).err();
     assert!(matches!(error, Some(silt_coupling::SetupError::ReferenceMismatch(..))), "{error:?}");

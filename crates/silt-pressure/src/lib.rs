@@ -11,7 +11,7 @@ mod ppe;
 mod wc;
 
 pub use ppe::{Assembly, LinearSolver, PpeParams, SemiImplicit, Source, System};
-pub use wc::{DERIVED_MACH, SoundSpeed, WcParams, WeaklyCompressible};
+pub use wc::{DERIVED_MACH, SoundSpeed, WallPressure, WcParams, WeaklyCompressible};
 
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
@@ -33,6 +33,8 @@ pub struct PressureInput<'a> {
     pub kind: &'a [Kind],
     /// Time step Δt [s].
     pub dt: Real,
+    /// Gravity [m/s²], for pressures extrapolated from the fluid onto walls.
+    pub gravity: Vec2,
     /// `Some(ρ)` when the caller knows that every fluid and wall particle has rest density ρ
     /// (from its materials), which spares a solver the scan for a second density; `None` when
     /// they differ or it is not known.
@@ -246,8 +248,11 @@ mod tests {
 
     #[test]
     fn each_scheme_states_its_policy() {
-        let wc =
-            PressureScheme::WeaklyCompressible(WcParams { sound_speed: SoundSpeed::Given(20.0), clamp_negative: true });
+        let wc = PressureScheme::WeaklyCompressible(WcParams {
+            sound_speed: SoundSpeed::Given(20.0),
+            clamp_negative: true,
+            wall_pressure: Default::default(),
+        });
         let policy = wc.policy();
         assert_eq!(policy.method, Method::Wc);
         assert_eq!(policy.cfl_signal, CflSignal::Acoustic(20.0));

@@ -45,6 +45,29 @@ pub struct WcParams {
     /// surface or in a splash, then carries no tension, which is the free-surface condition.
     #[serde(default = "default_true")]
     pub clamp_negative: bool,
+    /// How wall particles get their pressure (default [`WallPressure::NumberDensity`]).
+    #[serde(default)]
+    pub wall_pressure: WallPressure,
+}
+
+/// How the pressure of wall particles is set under the equation of state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum WallPressure {
+    /// From the fluid beside the wall (Adami, Hu & Adams 2012):
+    /// `p_w = (Σ_f p_f w_wf + g · Σ_f ρ_f (x_w − x_f) w_wf) / Σ_f w_wf` over fluid neighbours f,
+    /// 0 with none. The wall then presses on the fluid with the fluid's own pressure plus the
+    /// hydrostatic step to the wall, and a sensor on it reads what the fluid presses; the walls
+    /// are taken as unaccelerated (gates that move do so slowly against c0). Not the default
+    /// yet: with only the wall layer carrying pressure (dummies stay out of the gradient) it
+    /// raised the WC hydrostatic tank's bottom-pressure noise from 0.30 % to 1.6 % of ρgH and
+    /// made the WC dam break with shifting diverge at 0.15 s, though it brought the Lobovsky
+    /// arrival within 3.4 % (7.4 % without) and the dam-break front speed within 0.8 % (2.6 %).
+    Extrapolated,
+    /// From the wall particle's own number density through the equation of state, as for fluid
+    /// (the plain MPS wall; the default): it reads low where the fluid beside it is thin or
+    /// moving away.
+    #[default]
+    NumberDensity,
 }
 
 fn default_true() -> bool {
@@ -86,12 +109,19 @@ pub struct WeaklyCompressible {
     params: WcParams,
     sound_speed: Real,
     smoothed_density: Vec<Real>,
+    /// The extrapolated wall pressures, before they are written.
+    wall_pressure: Vec<Real>,
 }
 
 impl WeaklyCompressible {
     /// The solver for these parameters.
     pub fn new(params: WcParams) -> Self {
-        Self { params, sound_speed: params.sound_speed.value(), smoothed_density: Vec::new() }
+        Self {
+            params,
+            sound_speed: params.sound_speed.value(),
+            smoothed_density: Vec::new(),
+            wall_pressure: Vec::new(),
+        }
     }
 
     /// `ρ̄` of every particle into `self.smoothed_density`; false (nothing computed) when all
@@ -133,6 +163,43 @@ impl WeaklyCompressible {
     }
 }
 
+/// Wall pressures from the fluid beside them ([`WallPressure::Extrapolated`]): gathers the
+/// fluid's pressures into `gathered`, then writes them, so that every wall reads
+/// fluid pressures only, whatever the order.
+fn extrapolate_to_walls(
+    input: &PressureInput<'_>,
+    density: &[Real],
+    clamp: bool,
+    gathered: &mut Vec<Real>,
+    pressure: &mut [Real],
+) {
+    let s = &input.stencil;
+    let (kind, gravity) = (input.kind, input.gravity);
+    let fluid_pressure = &*pressure;
+    gathered.resize(kind.len(), 0.0);
+    gathered.par_iter_mut().enumerate().with_min_len(1024).for_each(|(i, out)| {
+        if kind[i] != Kind::Wall {
+            return;
+        }
+        let (mut sum_pw, mut sum_head, mut sum_w) = (0.0, 0.0, 0.0);
+        s.for_each_pair(i, |j, x_ij, _, w| {
+            if kind[j] == Kind::Fluid {
+                sum_pw += fluid_pressure[j] * w;
+                // x_w − x_f = −x_ij.
+                sum_head -= density[j] * gravity.dot(&x_ij) * w;
+                sum_w += w;
+            }
+        });
+        let p = if sum_w > 0.0 { (sum_pw + sum_head) / sum_w } else { 0.0 };
+        *out = if clamp { p.max(0.0) } else { p };
+    });
+    pressure.par_iter_mut().zip(gathered.par_iter()).zip(kind.par_iter()).with_min_len(1024).for_each(|((p, w), k)| {
+        if *k == Kind::Wall {
+            *p = *w;
+        }
+    });
+}
+
 impl PressureSolver for WeaklyCompressible {
     fn solve(&mut self, input: &PressureInput<'_>, pressure: &mut [Real]) -> Result<PressureReport, PressureError> {
         let n0 = input.stencil.reference.n0;
@@ -154,6 +221,9 @@ impl PressureSolver for WeaklyCompressible {
                 }
             })
             .sum();
+        if self.params.wall_pressure == WallPressure::Extrapolated {
+            extrapolate_to_walls(input, density, self.params.clamp_negative, &mut self.wall_pressure, pressure);
+        }
         if let Some(fixed) = input.prescribed {
             for (p, &v) in pressure.iter_mut().zip(fixed) {
                 if v.is_finite() {
@@ -178,13 +248,20 @@ mod tests {
 
     #[test]
     fn tait_values() {
-        let wc = WeaklyCompressible::new(WcParams { sound_speed: SoundSpeed::Given(20.0), clamp_negative: true });
+        let wc = WeaklyCompressible::new(WcParams {
+            sound_speed: SoundSpeed::Given(20.0),
+            clamp_negative: true,
+            wall_pressure: WallPressure::NumberDensity,
+        });
         assert_eq!(wc.pressure(1000.0, 1.0), 0.0);
         let expected = 1000.0 * 400.0 / 7.0 * (1.01f64.powi(7) - 1.0);
         assert!((wc.pressure(1000.0, 1.01) - expected).abs() < 1e-9 * expected);
         assert_eq!(wc.pressure(1000.0, 0.95), 0.0, "clamped");
-        let unclamped =
-            WeaklyCompressible::new(WcParams { sound_speed: SoundSpeed::Given(20.0), clamp_negative: false });
+        let unclamped = WeaklyCompressible::new(WcParams {
+            sound_speed: SoundSpeed::Given(20.0),
+            clamp_negative: false,
+            wall_pressure: WallPressure::NumberDensity,
+        });
         assert!(unclamped.pressure(1000.0, 0.95) < 0.0);
         // Small compression: p ≈ ρ c0² (n/n0 − 1).
         let p = wc.pressure(1000.0, 1.0 + 1e-6);

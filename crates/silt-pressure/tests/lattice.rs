@@ -57,6 +57,7 @@ fn input<'a>(s: &'a Setup, n: &'a [Real], velocity: &'a [Vec2], density: &'a [Re
         rest_density: density,
         kind: &s.kind,
         dt,
+        gravity: silt_math::vec2(0.0, -9.81),
         uniform_density: None,
         prescribed: None,
     }
@@ -247,7 +248,11 @@ fn weakly_compressible_stiffness_changes_smoothly_across_a_density_interface() {
     let row = |i: usize| (s.positions[i].y / L0).round() as usize;
     let density: Vec<Real> = (0..n.len()).map(|i| if row(i) < ny / 2 { 1950.0 } else { 1000.0 }).collect();
     let c0 = 20.0;
-    let mut wc = WeaklyCompressible::new(WcParams { sound_speed: SoundSpeed::Given(c0), clamp_negative: true });
+    let mut wc = WeaklyCompressible::new(WcParams {
+        sound_speed: SoundSpeed::Given(c0),
+        clamp_negative: true,
+        wall_pressure: Default::default(),
+    });
     let mut p = vec![0.0; n.len()];
     wc.solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p).unwrap();
     let tait = |rho: Real| rho * c0 * c0 / 7.0 * (1.01_f64.powi(7) - 1.0);
@@ -270,4 +275,50 @@ fn weakly_compressible_stiffness_changes_smoothly_across_a_density_interface() {
     let uniform = vec![1000.0; n.len()];
     wc.solve(&input(&s, &n, &velocity, &uniform, 1e-3), &mut p).unwrap();
     assert!(p.iter().all(|&x| (x - light).abs() < 1e-9 * light));
+}
+
+#[test]
+fn weakly_compressible_walls_carry_the_fluid_pressure_plus_the_hydrostatic_step() {
+    // A block over a floor, compressed so that each fluid row has the hydrostatic pressure
+    // ρ g (depth): the floor's wall row (one spacing below the first fluid row) must read the
+    // pressure extrapolated to its own level, ρ g (depth of the wall row), to round-off where
+    // its support holds only rows that follow the same linear law (columns away from the
+    // block's ends).
+    let (nx, ny, rho, g, c0) = (20, 10, 1000.0, 9.81, 30.0);
+    let s = block(nx, ny, 3);
+    let wc_params = WcParams {
+        sound_speed: SoundSpeed::Given(c0),
+        clamp_negative: true,
+        wall_pressure: silt_pressure::WallPressure::Extrapolated,
+    };
+    let mut wc = WeaklyCompressible::new(wc_params);
+    let top = (ny + 2) as Real * L0;
+    let depth = |i: usize| top - s.positions[i].y;
+    // n*/n0 that gives Tait's p = ρ g depth.
+    let ratio = |p: Real| (1.0 + 7.0 * p / (rho * c0 * c0)).powf(1.0 / 7.0);
+    let n: Vec<Real> = (0..s.positions.len()).map(|i| ratio(rho * g * depth(i)) * s.reference.n0).collect();
+    let velocity = vec![Vec2::zeros(); n.len()];
+    let density = vec![rho; n.len()];
+    let mut p = vec![0.0; n.len()];
+    wc.solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p).unwrap();
+    let mut checked = 0;
+    for i in 0..n.len() {
+        let x = s.positions[i].x;
+        if s.kind[i] == Kind::Wall && x > 5.0 * L0 && x < (nx - 3) as Real * L0 {
+            let expected = rho * g * depth(i);
+            assert!((p[i] - expected).abs() < 1e-9 * expected, "wall at x = {x}: {} vs {expected}", p[i]);
+            checked += 1;
+        }
+        if s.kind[i] == Kind::Dummy {
+            assert_eq!(p[i], 0.0, "dummies stay out of the gradient");
+        }
+    }
+    assert!(checked > 10, "{checked} wall particles checked");
+    // The number-density wall reads its own n*, which here follows the same law only because
+    // it was set so; it differs from the extrapolation once the wall sees a thin or moving layer.
+    let own = WcParams { wall_pressure: silt_pressure::WallPressure::NumberDensity, ..wc_params };
+    let mut p_own = vec![0.0; n.len()];
+    WeaklyCompressible::new(own).solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p_own).unwrap();
+    let i = (0..n.len()).find(|&i| s.kind[i] == Kind::Wall && s.positions[i].x > 8.0 * L0).unwrap();
+    assert!((p_own[i] - rho * g * depth(i)).abs() < 1e-6 * p_own[i]);
 }

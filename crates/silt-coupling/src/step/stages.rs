@@ -331,6 +331,7 @@ impl Simulation {
             rest_density: &self.particles.density,
             kind: &self.particles.kind,
             dt,
+            gravity,
             // Walls take the first phase's density, so one density over the phases is one over
             // every particle.
             uniform_density: self

@@ -123,8 +123,19 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Metho
         match silt_validation::run_case_with(name, Some(method), &options) {
             Ok(r) => {
                 for (metric, value) in &r.metrics {
-                    let tol = r.tolerances.get(metric).map(|t| format!(" (tolerance {t})")).unwrap_or_default();
+                    let tol = match (r.tolerances.get(metric), r.targets.get(metric)) {
+                        (Some(t), _) => format!(" (tolerance {t})"),
+                        (None, Some(t)) => {
+                            format!(" (target {t}, {})", if t.met_by(*value) { "met" } else { "missed" })
+                        }
+                        (None, None) => String::new(),
+                    };
                     eprintln!("  {metric:<36} {value:>10.4}{tol}");
+                }
+                if let Some(target) = r.targets.get("observed_order") {
+                    let order = r.observed_order();
+                    let met = if target.met_by(order) { "met" } else { "missed" };
+                    eprintln!("  {:<36} {order:>10.4} (target {target}, {met})", "observed_order");
                 }
                 let verdict =
                     if r.status == Status::Diverged { "DIVERGED".to_string() } else { r.verdict().to_string() };

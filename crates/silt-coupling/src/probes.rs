@@ -11,6 +11,14 @@ use silt_particles::Kind;
 pub enum Probe {
     /// Largest x of fluid particle centres [m] (the surge front of a dam break moving in +x).
     SurgeFront,
+    /// The leading edge of the connected body of fluid on a floor [m]: the fluid centres within
+    /// r_e above the floor, taken in order of x from the rearmost; the front is the last before
+    /// a gap wider than r_e. A droplet or a jet's spray ahead of the surge does not count, where
+    /// [`Probe::SurgeFront`] would follow it.
+    ConnectedFront {
+        /// Height of the floor's surface [m].
+        floor_y: Real,
+    },
     /// Largest y of fluid particle centres with `x_min ≤ x ≤ x_max` [m] (the residual column
     /// height of a dam break, in a band by the back wall).
     ColumnHeight {
@@ -55,6 +63,7 @@ impl Probe {
     pub fn column_name(&self, index: usize) -> String {
         match self {
             Probe::SurgeFront => format!("probe{index}_surge_front_m"),
+            Probe::ConnectedFront { .. } => format!("probe{index}_connected_front_m"),
             Probe::ColumnHeight { .. } => format!("probe{index}_column_height_m"),
             Probe::Pressure { .. } => format!("probe{index}_pressure_pa"),
             Probe::WaterLevel { .. } => format!("probe{index}_water_level_m"),
@@ -70,6 +79,13 @@ impl Probe {
         let fluid = || (0..p.len()).filter(|&i| p.kind[i] == Kind::Fluid);
         match *self {
             Probe::SurgeFront => fluid().map(|i| p.position[i].x).fold(Real::NEG_INFINITY, Real::max),
+            Probe::ConnectedFront { floor_y } => {
+                let r_e = sim.weight().influence_radius();
+                let mut on_floor: Vec<Real> =
+                    fluid().filter(|&i| p.position[i].y - floor_y <= r_e).map(|i| p.position[i].x).collect();
+                on_floor.sort_by(Real::total_cmp);
+                connected_front(&on_floor, r_e)
+            }
             Probe::ColumnHeight { x_min, x_max } => fluid()
                 .filter(|&i| p.position[i].x >= x_min && p.position[i].x <= x_max)
                 .map(|i| p.position[i].y)
@@ -107,5 +123,31 @@ impl Probe {
                     .fold(0.0, Real::max)
             }
         }
+    }
+}
+
+/// The last of sorted abscissae `xs` before the first gap wider than `gap` (−∞ when empty).
+fn connected_front(xs: &[Real], gap: Real) -> Real {
+    let Some(&first) = xs.first() else { return Real::NEG_INFINITY };
+    let mut front = first;
+    for &x in &xs[1..] {
+        if x - front > gap {
+            break;
+        }
+        front = x;
+    }
+    front
+}
+
+#[cfg(test)]
+mod tests {
+    use super::connected_front;
+
+    #[test]
+    fn the_front_stops_at_the_first_gap() {
+        assert_eq!(connected_front(&[0.0, 0.1, 0.2, 0.5, 0.6], 0.15), 0.2);
+        assert_eq!(connected_front(&[0.0, 0.1, 0.2], 0.15), 0.2);
+        assert_eq!(connected_front(&[0.3], 0.15), 0.3);
+        assert_eq!(connected_front(&[], 0.15), f64::NEG_INFINITY);
     }
 }

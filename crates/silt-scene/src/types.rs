@@ -997,6 +997,12 @@ impl Scene {
                     out.push(Invalid::new(format!("probes[{k}].x_max"), "must be greater than x_min"));
                 }
                 Probe::Pressure { point } => finite_point(&format!("probes[{k}].point"), point, out),
+                Probe::ConnectedFront { floor_y } if !floor_y.is_finite() => {
+                    out.push(Invalid::new(
+                        format!("probes[{k}].floor_y"),
+                        format!("must be finite [m], got {floor_y}"),
+                    ));
+                }
                 Probe::OpenBoundaryVolume { boundary } if boundary as usize >= self.open_boundaries.len() => {
                     out.push(Invalid::new(
                         format!("probes[{k}].boundary"),

@@ -50,6 +50,12 @@ pub struct CaseSpec {
     /// The error this case puts on the accuracy–cost and convergence charts, per spacing.
     #[serde(default)]
     pub accuracy: Option<Accuracy>,
+    /// The project's targets for this case that no tolerance enforces yet, by metric
+    /// (`observed_order` is the accuracy metric's order over the refinement study): each is
+    /// reported in the summary as met or missed with its figure, and does not decide a pass.
+    /// A target that is met belongs in `tolerances`.
+    #[serde(default)]
+    pub targets: BTreeMap<String, Target>,
     /// Relative tolerance of the regression golden (see [`golden`]): each column may move by
     /// this fraction of its largest magnitude. Default 0.02.
     #[serde(default = "default_golden_tolerance")]
@@ -80,6 +86,12 @@ pub struct Accuracy {
     /// met the tolerance here.
     #[serde(default)]
     pub length_scale: Option<f64>,
+    /// Other metrics also kept at each spacing of the study (`<name>_at_l0_<h>`), for the checks
+    /// that do not run their own study. For each of these and `metric`, the study also gives
+    /// `<name>_finest_over_coarsest`: the value at the finest spacing over that at the coarsest
+    /// (below 1 where refining helped).
+    #[serde(default)]
+    pub also: Vec<String>,
 }
 
 /// Reads the peers' points of `accuracy` (empty with a note when the file is absent).
@@ -136,6 +148,34 @@ impl CaseSpec {
             t.extend(own.iter().map(|(k, v)| (k.clone(), *v)));
         }
         t
+    }
+}
+
+/// A target for a metric: a bound it should keep.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
+pub enum Target {
+    /// At most this value (an error).
+    Max(f64),
+    /// At least this value (an order of convergence).
+    Min(f64),
+}
+
+impl Target {
+    /// Whether `value` meets the target (NaN never does).
+    pub fn met_by(&self, value: f64) -> bool {
+        match *self {
+            Target::Max(bound) => value <= bound,
+            Target::Min(bound) => value >= bound,
+        }
+    }
+}
+
+impl std::fmt::Display for Target {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Target::Max(bound) => write!(f, "≤ {bound}"),
+            Target::Min(bound) => write!(f, "≥ {bound}"),
+        }
     }
 }
 
@@ -343,8 +383,24 @@ fn accuracy_study(
             n_fluid: r.n_fluid,
             folder: format!("l0_{h}"),
         });
-        let value = r.metrics.get(&accuracy.metric).copied().unwrap_or(f64::NAN);
-        values.insert(format!("{}_at_l0_{h}", accuracy.metric), value);
+        for metric in std::iter::once(&accuracy.metric).chain(&accuracy.also) {
+            let value = r.metrics.get(metric).copied().unwrap_or(f64::NAN);
+            values.insert(format!("{metric}_at_l0_{h}"), value);
+        }
+    }
+    let l0 = run.scene.particle_spacing;
+    let spacings = run.refinement_spacings().iter().copied().chain([l0]);
+    let (finest, coarsest) = spacings.fold((l0, l0), |(lo, hi), h| (lo.min(h), hi.max(h)));
+    if finest < coarsest {
+        let at = |metric: &str, h: f64| {
+            let key = if h == l0 { metric.to_string() } else { format!("{metric}_at_l0_{h}") };
+            values.get(&key).copied().unwrap_or(f64::NAN)
+        };
+        let ratios: Vec<(String, f64)> = std::iter::once(&accuracy.metric)
+            .chain(&accuracy.also)
+            .map(|metric| (format!("{metric}_finest_over_coarsest"), at(metric, finest) / at(metric, coarsest)))
+            .collect();
+        values.extend(ratios);
     }
     Ok(())
 }
@@ -452,6 +508,7 @@ fn finish_record(
         simulated_time: summary.map_or(last.2, |s| s.simulated_time),
         metrics: values,
         tolerances,
+        targets: spec.targets.clone(),
         accuracy_metric: spec.accuracy.as_ref().map(|a| a.metric.clone()),
         resolution,
         peers,

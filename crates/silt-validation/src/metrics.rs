@@ -118,6 +118,21 @@ pub fn time_average(series: &[(f64, f64)], lo: f64, hi: f64) -> f64 {
     area / (hi - lo)
 }
 
+/// The root-mean-square of `simulated − measured` over the measured samples inside the simulated
+/// series' span (the simulation interpolated at the measured abscissae), and how many samples
+/// that is; NaN with 0 where none is inside.
+pub fn rms_difference(simulated: &[(f64, f64)], measured: &[(f64, f64)]) -> (f64, usize) {
+    let (xs, ys): (Vec<f64>, Vec<f64>) = simulated.iter().copied().unzip();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for &(t, value) in measured {
+        if let Some(sim) = interpolate(&xs, &ys, t) {
+            sum += (sim - value) * (sim - value);
+            n += 1;
+        }
+    }
+    if n == 0 { (f64::NAN, 0) } else { ((sum / n as f64).sqrt(), n) }
+}
+
 /// Mean and standard deviation of the samples with time ≥ `after`.
 pub fn mean_and_std_after(time: &[f64], values: &[f64], after: f64) -> (f64, f64) {
     let selected: Vec<f64> = time.iter().zip(values).filter(|(t, _)| **t >= after).map(|(_, v)| *v).collect();
@@ -147,6 +162,17 @@ mod tests {
         assert!((e.mean_signed - 0.5 * (0.25 - 0.2)).abs() < 1e-12);
         // A reference point the run did not reach makes the metric fail, not pass.
         assert!(relative_errors(&xs, &ys, &reference, 10.0).mean_abs.is_nan());
+    }
+
+    #[test]
+    fn rms_difference_over_the_measured_samples_inside_the_run() {
+        let simulated = [(0.0, 0.0), (2.0, 2.0)];
+        // Inside: differences 0.5 at t = 0.5 and −1 at t = 1; t = 3 is past the run.
+        let measured = [(0.5, 0.0), (1.0, 2.0), (3.0, 100.0)];
+        let (rms, n) = rms_difference(&simulated, &measured);
+        assert_eq!(n, 2);
+        assert!((rms - (0.5f64 * (0.25 + 1.0)).sqrt()).abs() < 1e-12);
+        assert!(rms_difference(&simulated, &[(5.0, 1.0)]).0.is_nan());
     }
 
     #[test]

@@ -43,6 +43,9 @@ pub struct Record {
     pub metrics: BTreeMap<String, f64>,
     /// Largest allowed value by metric name.
     pub tolerances: BTreeMap<String, f64>,
+    /// The case's targets that no tolerance enforces (see [`crate::CaseSpec::targets`]).
+    #[serde(default)]
+    pub targets: BTreeMap<String, crate::Target>,
     /// The metric on the accuracy–cost and convergence charts, if the case has one.
     pub accuracy_metric: Option<String>,
     /// That metric and the cost at each spacing of the case's study.
@@ -110,6 +113,23 @@ impl Record {
         crate::metrics::observed_order(&points)
     }
 
+    /// Each target whose metric the record has (`observed_order` from the study, where there is
+    /// one), with the value and whether it is met. A metric of another run's spacings (a full
+    /// run's `_at_l0_0.01` in a quick record) is not there and is left out.
+    pub fn target_outcomes(&self) -> Vec<(&str, crate::Target, f64, bool)> {
+        self.targets
+            .iter()
+            .filter_map(|(metric, target)| {
+                let value = if metric == "observed_order" {
+                    Some(self.observed_order()).filter(|_| !self.resolution.is_empty())
+                } else {
+                    self.metrics.get(metric).copied()
+                }?;
+                Some((metric.as_str(), *target, value, target.met_by(value)))
+            })
+            .collect()
+    }
+
     /// A record for a case whose reference data is absent.
     pub fn reference_missing(
         case: &str,
@@ -129,6 +149,7 @@ impl Record {
             simulated_time: 0.0,
             metrics: BTreeMap::new(),
             tolerances: spec.tolerances_for(method),
+            targets: spec.targets.clone(),
             accuracy_metric: spec.accuracy.as_ref().map(|a| a.metric.clone()),
             resolution: Vec::new(),
             peers: Vec::new(),
@@ -482,6 +503,19 @@ fn write_summary(md: &mut String, records: &[Record]) {
         count(Verdict::Reported),
         count(Verdict::ReferenceMissing)
     );
+    let outcomes: Vec<bool> = records
+        .iter()
+        .filter(|r| r.status == Status::Evaluated)
+        .flat_map(|r| r.target_outcomes().into_iter().map(|o| o.3))
+        .collect();
+    if !outcomes.is_empty() {
+        let met = outcomes.iter().filter(|m| **m).count();
+        let _ = writeln!(
+            md,
+            "Targets not yet enforced by a tolerance: {met} of {} met; each one missed is listed below.\n",
+            outcomes.len()
+        );
+    }
     for r in records {
         let name = format!("{} ({})", r.case, r.method);
         if r.verdict() == Verdict::Failed {
@@ -497,6 +531,13 @@ fn write_summary(md: &mut String, records: &[Record]) {
         }
         if r.verdict() == Verdict::Reported {
             let _ = writeln!(md, "- {name}: reported only, no tolerance judges it");
+        }
+        if r.status == Status::Evaluated {
+            for (metric, target, value, met) in r.target_outcomes() {
+                if !met {
+                    let _ = writeln!(md, "- {name}: target missed: {metric} = {value:.4}, target {target}");
+                }
+            }
         }
         let order = r.observed_order();
         if order < 0.0 {
@@ -550,10 +591,21 @@ pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
                     let ok = value.is_finite() && value <= tol;
                     let _ = writeln!(md, "| {name} | {value:.4} | {tol} | {} |", if ok { "yes" } else { "**no**" });
                 }
-                None => {
-                    let _ = writeln!(md, "| {name} | {value:.4} | (reported) | |");
-                }
+                None => match r.targets.get(name) {
+                    Some(target) => {
+                        let met = if target.met_by(*value) { "target met" } else { "target missed" };
+                        let _ = writeln!(md, "| {name} | {value:.4} | target {target} (reported) | {met} |");
+                    }
+                    None => {
+                        let _ = writeln!(md, "| {name} | {value:.4} | (reported) | |");
+                    }
+                },
             }
+        }
+        if let Some(target) = r.targets.get("observed_order") {
+            let order = r.observed_order();
+            let met = if target.met_by(order) { "target met" } else { "target missed" };
+            let _ = writeln!(md, "| observed_order | {order:.4} | target {target} (reported) | {met} |");
         }
         if let Some(note) = &r.note {
             let _ = writeln!(md, "\nNote: {note}");
@@ -633,6 +685,7 @@ mod summary_tests {
             simulated_time: 1.0,
             metrics,
             tolerances,
+            targets: BTreeMap::new(),
             accuracy_metric: Some("error".to_string()),
             resolution: errors
                 .iter()
@@ -672,5 +725,18 @@ mod summary_tests {
         assert!(md.contains("lobovsky (wc): reported only"), "{md}");
         assert!(md.contains("incline (wc): error = 0.5300, tolerance 0.05"), "{md}");
         assert!(!md.contains("poiseuille"), "{md}");
+    }
+
+    #[test]
+    fn targets_are_counted_and_each_one_missed_is_listed() {
+        let mut converging =
+            record("poiseuille", &[("error", 0.05)], &[("error", 0.01)], &[(0.02, 0.04), (0.01, 0.01)]);
+        converging.targets.insert("observed_order".to_string(), crate::Target::Min(1.0));
+        converging.targets.insert("error".to_string(), crate::Target::Max(0.005));
+        let mut md = String::new();
+        write_summary(&mut md, &[converging]);
+        assert!(md.contains("1 of 2 met"), "{md}");
+        assert!(md.contains("poiseuille (wc): target missed: error = 0.0100, target ≤ 0.005"), "{md}");
+        assert!(!md.contains("observed_order"), "{md}");
     }
 }

@@ -188,6 +188,9 @@ pub struct Policy {
     pub default_gradient: PressureGradient,
     /// How open-boundary buffers get their pressure.
     pub buffer_pressure: BufferPressure,
+    /// Whether dummy particles carry a pressure that the gradient should use (walls whose every
+    /// layer takes the fluid's pressure); otherwise they only fill the number density.
+    pub dummies_carry_pressure: bool,
 }
 
 impl Policy {

@@ -137,6 +137,7 @@ impl PpeParams {
                 System::Laplacian => PressureGradient::MinStabilised,
             },
             buffer_pressure: BufferPressure::SolvedAsWall,
+            dummies_carry_pressure: false,
         }
     }
 }

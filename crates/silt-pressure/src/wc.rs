@@ -86,12 +86,15 @@ impl WcParams {
             artificial_viscosity_speed: Some(c0),
             default_gradient: PressureGradient::Conservative,
             buffer_pressure: BufferPressure::FromAdjacentFluid,
+            dummies_carry_pressure: self.wall_pressure == WallPressure::Extrapolated,
         }
     }
 }
 
 /// Tait's equation of state `p_i = (ρ̄_i c0²/γ) ((n*_i/n0)^γ − 1)`, γ = 7, for fluid and wall
-/// particles; dummy particles get p = 0 (the gradient leaves them out).
+/// particles; dummy particles get p = 0 (the gradient leaves them out). With
+/// [`WallPressure::Extrapolated`] walls and dummies instead take the fluid's pressure, and the
+/// policy says that the gradient uses the dummies too.
 ///
 /// `ρ̄_i` is the rest density smoothed over the particle and its fluid and wall neighbours,
 /// `ρ̄_i = ½ ρ_i + ½ Σ_j ρ_j w_ij / Σ_j w_ij` (Shakibaeinia & Jin 2012): across an interface
@@ -163,9 +166,9 @@ impl WeaklyCompressible {
     }
 }
 
-/// Wall pressures from the fluid beside them ([`WallPressure::Extrapolated`]): gathers the
-/// fluid's pressures into `gathered`, then writes them, so that every wall reads
-/// fluid pressures only, whatever the order.
+/// Wall and dummy pressures from the fluid beside them ([`WallPressure::Extrapolated`]): gathers
+/// them into `gathered`, then writes them, so that every boundary particle reads fluid
+/// pressures only, whatever the order. A boundary particle with no fluid within r_e gets 0.
 fn extrapolate_to_walls(
     input: &PressureInput<'_>,
     density: &[Real],
@@ -178,7 +181,7 @@ fn extrapolate_to_walls(
     let fluid_pressure = &*pressure;
     gathered.resize(kind.len(), 0.0);
     gathered.par_iter_mut().enumerate().with_min_len(1024).for_each(|(i, out)| {
-        if kind[i] != Kind::Wall {
+        if kind[i] == Kind::Fluid {
             return;
         }
         let (mut sum_pw, mut sum_head, mut sum_w) = (0.0, 0.0, 0.0);
@@ -194,7 +197,7 @@ fn extrapolate_to_walls(
         *out = if clamp { p.max(0.0) } else { p };
     });
     pressure.par_iter_mut().zip(gathered.par_iter()).zip(kind.par_iter()).with_min_len(1024).for_each(|((p, w), k)| {
-        if *k == Kind::Wall {
+        if *k != Kind::Fluid {
             *p = *w;
         }
     });

@@ -280,10 +280,9 @@ fn weakly_compressible_stiffness_changes_smoothly_across_a_density_interface() {
 #[test]
 fn weakly_compressible_walls_carry_the_fluid_pressure_plus_the_hydrostatic_step() {
     // A block over a floor, compressed so that each fluid row has the hydrostatic pressure
-    // ρ g (depth): the floor's wall row (one spacing below the first fluid row) must read the
-    // pressure extrapolated to its own level, ρ g (depth of the wall row), to round-off where
-    // its support holds only rows that follow the same linear law (columns away from the
-    // block's ends).
+    // ρ g (depth): the floor's wall row and the dummy row below it must read the pressure
+    // extrapolated to their own level, ρ g (depth), to round-off where their support holds only
+    // rows that follow the same linear law (columns away from the block's ends).
     let (nx, ny, rho, g, c0) = (20, 10, 1000.0, 9.81, 30.0);
     let s = block(nx, ny, 3);
     let wc_params = WcParams {
@@ -304,15 +303,20 @@ fn weakly_compressible_walls_carry_the_fluid_pressure_plus_the_hydrostatic_step(
     let mut checked = 0;
     for i in 0..n.len() {
         let x = s.positions[i].x;
-        if s.kind[i] == Kind::Wall && x > 5.0 * L0 && x < (nx - 3) as Real * L0 {
-            let expected = rho * g * depth(i);
-            assert!((p[i] - expected).abs() < 1e-9 * expected, "wall at x = {x}: {} vs {expected}", p[i]);
+        let interior = x > 5.0 * L0 && x < (nx - 3) as Real * L0;
+        // Rows 2 (wall) and 1 (first dummy) have fluid within r_e = 2.1 l0; row 0 has none.
+        let row = (s.positions[i].y / L0).round() as usize;
+        if s.kind[i] != Kind::Fluid && interior {
+            let expected = if row >= 1 { rho * g * depth(i) } else { 0.0 };
+            assert!(
+                (p[i] - expected).abs() <= 1e-9 * expected,
+                "boundary row {row} at x = {x}: {} vs {expected}",
+                p[i]
+            );
             checked += 1;
         }
-        if s.kind[i] == Kind::Dummy {
-            assert_eq!(p[i], 0.0, "dummies stay out of the gradient");
-        }
     }
+    assert!(wc.policy().dummies_carry_pressure, "the gradient must use the dummies' pressure");
     assert!(checked > 10, "{checked} wall particles checked");
     // The number-density wall reads its own n*, which here follows the same law only because
     // it was set so; it differs from the extrapolation once the wall sees a thin or moving layer.
@@ -321,4 +325,5 @@ fn weakly_compressible_walls_carry_the_fluid_pressure_plus_the_hydrostatic_step(
     WeaklyCompressible::new(own).solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p_own).unwrap();
     let i = (0..n.len()).find(|&i| s.kind[i] == Kind::Wall && s.positions[i].x > 8.0 * L0).unwrap();
     assert!((p_own[i] - rho * g * depth(i)).abs() < 1e-6 * p_own[i]);
+    assert!(p_own.iter().zip(&s.kind).all(|(p, k)| *k != Kind::Dummy || *p == 0.0), "dummies 0 there");
 }

@@ -164,12 +164,14 @@ impl Simulation {
         );
     }
 
-    /// The step's particle masks: pressure sources (all but dummies) and fluid.
+    /// The step's particle masks: pressure sources (all but dummies, unless the pressure policy
+    /// says that dummies carry a pressure) and fluid.
     pub(super) fn mark_particles(&mut self) {
         let n = self.particles.len();
         self.scratch.force.resize(n, Vec2::zeros());
         self.scratch.source.clear();
-        self.scratch.source.extend(self.particles.kind.iter().map(|&k| k != Kind::Dummy));
+        let dummies = self.pressure.policy().dummies_carry_pressure;
+        self.scratch.source.extend(self.particles.kind.iter().map(|&k| k != Kind::Dummy || dummies));
         self.scratch.fluid.clear();
         self.scratch.fluid.extend(self.particles.kind.iter().map(|&k| k == Kind::Fluid));
     }

@@ -47,8 +47,11 @@ fn check_prints_derived_quantities() {
     for word in ["5000 fluid", "n0", "lambda", "sound speed c0   63.000", "memory", "modules          pressure: wc"] {
         assert!(stdout.contains(word), "missing {word}: {stdout}");
     }
-    // The advice comes from the shipped accuracy–cost data of the dam break's own case.
-    assert!(stdout.contains("spacing advice   the validated case `dam_break` (wc, Newtonian)"), "{stdout}");
+    // The advice comes from the shipped accuracy–cost data: the dam break's own chart metric
+    // (the mean front error, beside the peers') is reported without a tolerance since issue 14,
+    // so a case of the same rheology whose metric met its tolerance advises.
+    assert!(stdout.contains("spacing advice   the validated case `"), "{stdout}");
+    assert!(stdout.contains("(wc, Newtonian) met "), "{stdout}");
     assert!(!stdout.contains("warning"), "{stdout}");
 }
 

@@ -476,9 +476,10 @@ impl Simulation {
         self.update_viscosity();
         let viscous_iterations = self.predict(dt, gravity);
 
-        // 4. Re-stencil at x*; 5. n* at x*.
+        // 4. Re-stencil at x*; 5. n* at x* (and the continuity equation's, when switched on).
         let rebuilt_at_prediction = self.restencil();
         self.refresh_number_density();
+        self.evolve_number_density(dt);
 
         // 6. Pressure p^{k+1} from n*.
         let pressure = self.solve_pressure(dt, gravity)?;

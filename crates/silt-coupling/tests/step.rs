@@ -84,6 +84,7 @@ fn column_with(gate: Option<Motion>, gradient: PressureGradient, turbulence: Opt
         sound_speed: SoundSpeed::FromMaxSpeed(3.5),
         clamp_negative: true,
         wall_pressure: Default::default(),
+        density: Default::default(),
     });
     let gradient_ok = if gradient == PressureGradient::Conservative {
         params
@@ -229,6 +230,7 @@ fn a_reference_of_another_kernel_is_refused() {
         sound_speed: SoundSpeed::Given(35.0),
         clamp_negative: true,
         wall_pressure: Default::default(),
+        density: Default::default(),
     });
     let bodies = vec![BodyState { motion: Motion::Fixed, present: true }];
     let error = Simulation::new(sim.particles.clone(), sim.phases().to_vec(), bodies, params, pressure.build()).err();

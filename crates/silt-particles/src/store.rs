@@ -88,6 +88,9 @@ pub struct Particles {
     pub viscosity: Vec<Real>,
     /// Particle number density n (dimensionless, MPS).
     pub number_density: Vec<Real>,
+    /// The number density carried by the continuity equation, for a weakly compressible run
+    /// that takes its pressure from it instead of from the positions (NaN until first set).
+    pub evolved_number_density: Vec<Real>,
     /// Passive marker carried with the particle (0: none), for showing internal deformation.
     pub tracer: Vec<u8>,
     next_id: u64,
@@ -131,7 +134,8 @@ impl Particles {
         self.id.is_empty()
     }
 
-    /// Adds a particle with a fresh id, zero pressure and zero number density; returns its id.
+    /// Adds a particle with a fresh id, zero pressure and zero number density (the evolved one
+    /// NaN: not yet set); returns its id.
     pub fn push(&mut self, p: NewParticle) -> ParticleId {
         let id = ParticleId(self.next_id);
         self.next_id += 1;
@@ -145,6 +149,7 @@ impl Particles {
         self.density.push(p.density);
         self.viscosity.push(p.viscosity);
         self.number_density.push(0.0);
+        self.evolved_number_density.push(Real::NAN);
         self.tracer.push(p.tracer);
         id
     }
@@ -177,6 +182,7 @@ impl Particles {
         gather(&mut self.density, &mut s.reals, order);
         gather(&mut self.viscosity, &mut s.reals, order);
         gather(&mut self.number_density, &mut s.reals, order);
+        gather(&mut self.evolved_number_density, &mut s.reals, order);
         gather(&mut self.tracer, &mut s.bytes, order);
     }
 
@@ -192,6 +198,7 @@ impl Particles {
         self.density.clone_from(&other.density);
         self.viscosity.clone_from(&other.viscosity);
         self.number_density.clone_from(&other.number_density);
+        self.evolved_number_density.clone_from(&other.evolved_number_density);
         self.tracer.clone_from(&other.tracer);
         self.next_id = other.next_id;
     }
@@ -225,6 +232,7 @@ impl Particles {
             self.density.len(),
             self.viscosity.len(),
             self.number_density.len(),
+            self.evolved_number_density.len(),
             self.tracer.len(),
         ]
         .iter()
@@ -247,7 +255,8 @@ impl Particles {
             + (self.pressure.capacity()
                 + self.density.capacity()
                 + self.viscosity.capacity()
-                + self.number_density.capacity())
+                + self.number_density.capacity()
+                + self.evolved_number_density.capacity())
                 * size_of::<Real>()
             + self.scratch.reals.capacity() * size_of::<Real>()
             + self.scratch.vectors.capacity() * size_of::<Vec2>()

@@ -191,6 +191,37 @@ pub struct Policy {
     /// Whether dummy particles carry a pressure that the gradient should use (walls whose every
     /// layer takes the fluid's pressure); otherwise they only fill the number density.
     pub dummies_carry_pressure: bool,
+    /// Where the fluid's number density given to the solver comes from.
+    pub density_evolution: DensityEvolution,
+}
+
+/// Where the number density `n*` that a solver turns into pressure comes from, for fluid
+/// particles (boundary particles always take theirs from the positions).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum DensityEvolution {
+    /// `n*_i = Σ_j w(|x*_j − x*_i|)` from the predicted positions (plain MPS).
+    #[default]
+    Positions,
+    /// Carried by the continuity equation with a diffusive term (δ-MPS, the MPS form of the
+    /// δ-SPH term of Molteni & Colagrossi 2009 with the correction of Antuono et al. 2010):
+    /// `dn_i/dt = Σ_j w'(r_ij) e_ij · (u_j − u_i) + δ c0 l0 ⟨∇²n⟩°_i`, where the first term is
+    /// the exact rate of change of `Σ_j w_ij` and `⟨∇²n⟩°_i = (2d/(λ n0)) Σ_j [n_j − n_i −
+    /// ½ (∇n_i + ∇n_j) · x_ij] w_ij` over fluid neighbours, with the corrected gradients `∇n`: it
+    /// vanishes for a linear (hydrostatic) profile and conserves `Σ n`. It damps the pressure
+    /// noise of the equation of state; fluid particles start at `n0`.
+    ///
+    /// Not for flows yet (issue 14, quick validation under WC with δ = 0.1 against
+    /// [`DensityEvolution::Positions`]): it calms a tank at rest (hydrostatic bottom-pressure
+    /// noise 0.13 % of ρgH against 0.30 %, residual speed 0.11 % of √(gH) against 0.45 %; the
+    /// two-layer tank likewise) and brings the Lobovsky arrival within 2.3 % (7.4 %), but the
+    /// pressure no longer resists particles clustering in a shearing flow: the Poiseuille film's
+    /// velocity error is 9.3 % (0.28 %), the Bingham film's 17 % (1.3 %), the 24° μ(I) incline's
+    /// 104 % (10 %), and the jet scour diverges with particles overlapping. It needs particle
+    /// shifting beside it (δ+-SPH does), which is the next step.
+    Continuity {
+        /// δ (about 0.1).
+        diffusion: Real,
+    },
 }
 
 impl Policy {
@@ -255,6 +286,7 @@ mod tests {
             sound_speed: SoundSpeed::Given(20.0),
             clamp_negative: true,
             wall_pressure: Default::default(),
+            density: Default::default(),
         });
         let policy = wc.policy();
         assert_eq!(policy.method, Method::Wc);

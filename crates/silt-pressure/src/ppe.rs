@@ -1,8 +1,8 @@
 //! Semi-implicit pressure: a pressure Poisson equation solved with faer (METHOD.md §5).
 
 use crate::{
-    BufferPressure, CflSignal, Method, Policy, PressureError, PressureGradient, PressureInput, PressureReport,
-    PressureSolver,
+    BufferPressure, CflSignal, DensityEvolution, Method, Policy, PressureError, PressureGradient, PressureInput,
+    PressureReport, PressureSolver,
 };
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::solvers::Solve;
@@ -138,6 +138,7 @@ impl PpeParams {
             },
             buffer_pressure: BufferPressure::SolvedAsWall,
             dummies_carry_pressure: false,
+            density_evolution: DensityEvolution::Positions,
         }
     }
 }

@@ -1,8 +1,8 @@
 //! Weakly compressible pressure: Tait's equation of state.
 
 use crate::{
-    BufferPressure, CflSignal, Method, Policy, PressureError, PressureGradient, PressureInput, PressureReport,
-    PressureSolver,
+    BufferPressure, CflSignal, DensityEvolution, Method, Policy, PressureError, PressureGradient, PressureInput,
+    PressureReport, PressureSolver,
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -48,20 +48,28 @@ pub struct WcParams {
     /// How wall particles get their pressure (default [`WallPressure::NumberDensity`]).
     #[serde(default)]
     pub wall_pressure: WallPressure,
+    /// Where the fluid's number density comes from (default from the positions; see
+    /// [`DensityEvolution::Continuity`] for the δ-MPS term).
+    #[serde(default)]
+    pub density: DensityEvolution,
 }
 
 /// How the pressure of wall particles is set under the equation of state.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum WallPressure {
-    /// From the fluid beside the wall (Adami, Hu & Adams 2012):
+    /// From the fluid beside the wall (Adami, Hu & Adams 2012), for wall and dummy particles:
     /// `p_w = (Σ_f p_f w_wf + g · Σ_f ρ_f (x_w − x_f) w_wf) / Σ_f w_wf` over fluid neighbours f,
-    /// 0 with none. The wall then presses on the fluid with the fluid's own pressure plus the
-    /// hydrostatic step to the wall, and a sensor on it reads what the fluid presses; the walls
-    /// are taken as unaccelerated (gates that move do so slowly against c0). Not the default
-    /// yet: with only the wall layer carrying pressure (dummies stay out of the gradient) it
-    /// raised the WC hydrostatic tank's bottom-pressure noise from 0.30 % to 1.6 % of ρgH and
-    /// made the WC dam break with shifting diverge at 0.15 s, though it brought the Lobovsky
-    /// arrival within 3.4 % (7.4 % without) and the dam-break front speed within 0.8 % (2.6 %).
+    /// 0 with none; the gradient then uses the dummies too. The wall presses on the fluid with
+    /// the fluid's own pressure plus the hydrostatic step to the wall, and a sensor on it reads
+    /// what the fluid presses; walls are taken as unaccelerated (gates that move do so slowly
+    /// against c0).
+    ///
+    /// Not the default yet. Against [`WallPressure::NumberDensity`] on the quick validation
+    /// (issue 14): the dam-break front speed is within 2.1 % of Martin & Moyce (2.6 %), the
+    /// Lobovsky arrival at sensor 1 within 4.7 % (7.4 %) and its mean pressure after arrival
+    /// 8.5 % low (17 %), the hydrostatic bottom pressure within 0.62 % (1.0 %); but the
+    /// hydrostatic bottom-pressure noise is 0.82 % of ρgH (0.30 %), and the WC dam break with
+    /// shifting diverges at 0.15 s.
     Extrapolated,
     /// From the wall particle's own number density through the equation of state, as for fluid
     /// (the plain MPS wall; the default): it reads low where the fluid beside it is thin or
@@ -87,6 +95,7 @@ impl WcParams {
             default_gradient: PressureGradient::Conservative,
             buffer_pressure: BufferPressure::FromAdjacentFluid,
             dummies_carry_pressure: self.wall_pressure == WallPressure::Extrapolated,
+            density_evolution: self.density,
         }
     }
 }
@@ -255,6 +264,7 @@ mod tests {
             sound_speed: SoundSpeed::Given(20.0),
             clamp_negative: true,
             wall_pressure: WallPressure::NumberDensity,
+            density: Default::default(),
         });
         assert_eq!(wc.pressure(1000.0, 1.0), 0.0);
         let expected = 1000.0 * 400.0 / 7.0 * (1.01f64.powi(7) - 1.0);
@@ -264,6 +274,7 @@ mod tests {
             sound_speed: SoundSpeed::Given(20.0),
             clamp_negative: false,
             wall_pressure: WallPressure::NumberDensity,
+            density: Default::default(),
         });
         assert!(unclamped.pressure(1000.0, 0.95) < 0.0);
         // Small compression: p ≈ ρ c0² (n/n0 − 1).

@@ -252,6 +252,7 @@ fn weakly_compressible_stiffness_changes_smoothly_across_a_density_interface() {
         sound_speed: SoundSpeed::Given(c0),
         clamp_negative: true,
         wall_pressure: Default::default(),
+        density: Default::default(),
     });
     let mut p = vec![0.0; n.len()];
     wc.solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p).unwrap();
@@ -289,6 +290,7 @@ fn weakly_compressible_walls_carry_the_fluid_pressure_plus_the_hydrostatic_step(
         sound_speed: SoundSpeed::Given(c0),
         clamp_negative: true,
         wall_pressure: silt_pressure::WallPressure::Extrapolated,
+        density: Default::default(),
     };
     let mut wc = WeaklyCompressible::new(wc_params);
     let top = (ny + 2) as Real * L0;

@@ -24,8 +24,9 @@ use std::path::{Path, PathBuf};
 pub const FILE_NAME: &str = "checkpoint.bin";
 const MAGIC: &[u8; 16] = b"SILT-CHECKPOINT\0";
 // 3: diagnostics.csv gained the shift columns, so a run checkpointed by version 2 cannot go on
-// writing its file.
-const VERSION: u32 = 3;
+// writing its file. 4: the particles' evolved number density (weakly compressible runs that
+// take their pressure from the continuity equation).
+const VERSION: u32 = 4;
 
 /// A float stored by its bit pattern (JSON text would not give every value back exactly, and
 /// cannot hold infinities).
@@ -260,6 +261,7 @@ pub fn write(
     e.reals(&p.density);
     e.reals(&p.viscosity);
     e.reals(&p.number_density);
+    e.reals(&p.evolved_number_density);
     e.column(&p.tracer, |b, t| b.push(*t));
     e.vectors(&state.built_at);
     e.reals(&series.time);
@@ -336,6 +338,7 @@ fn decode(bytes: &[u8]) -> Result<Checkpoint, String> {
     p.density = d.reals("density")?;
     p.viscosity = d.reals("viscosity")?;
     p.number_density = d.reals("number_density")?;
+    p.evolved_number_density = d.reals("evolved_number_density")?;
     p.tracer = d.column(1, "tracer", |b| b[0])?;
     if !p.columns_consistent() || p.len() as u64 != meta.n_particles {
         return Err("the particle columns have different lengths".into());
@@ -498,6 +501,9 @@ mod tests {
         assert_eq!(a.density, b.density);
         assert_eq!(a.viscosity, b.viscosity);
         assert_eq!(a.number_density, b.number_density);
+        assert!(
+            a.evolved_number_density.iter().zip(&b.evolved_number_density).all(|(x, y)| x.to_bits() == y.to_bits())
+        );
         assert_eq!(a.tracer, b.tracer);
         assert_eq!(a.next_id(), b.next_id());
         assert_eq!(state.built_at, back.state.built_at);

@@ -799,6 +799,14 @@ impl Scene {
                     SoundSpeed::FromMaxSpeed(u) => ("pressure.sound_speed", u),
                 };
                 positive(field, value, "[m/s]", out);
+                if let silt_pressure::DensityEvolution::Continuity { diffusion } = p.density
+                    && !(diffusion >= 0.0 && diffusion <= 1.0)
+                {
+                    out.push(Invalid::new(
+                        "pressure.density.diffusion",
+                        format!("δ must lie in [0, 1] (got {diffusion}); 0.1 is usual"),
+                    ));
+                }
             }
             PressureScheme::Implicit(p) => {
                 if !(p.free_surface_threshold > 0.5 && p.free_surface_threshold < 1.0) {

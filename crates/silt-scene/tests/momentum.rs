@@ -1,6 +1,6 @@
 //! Pairwise forces: in a periodic strip without walls or gravity, the total momentum of a
 //! fluid stirred at random is conserved to round-off by every term of the step (pressure under
-//! both methods, artificial viscosity, viscosity; two densities).
+//! both methods, the δ-MPS continuity equation, artificial viscosity, viscosity; two densities).
 
 use silt_math::{Real, Vec2};
 use silt_particles::Kind;
@@ -39,8 +39,13 @@ fn momentum(sim: &silt_coupling::Simulation) -> (Vec2, Real) {
 
 #[test]
 fn a_stirred_periodic_strip_keeps_its_momentum() {
-    for method in Method::ALL {
-        let scene = parse(SCENE, Path::new("stirred_strip.ron")).unwrap().with_pressure_method(method).unwrap();
+    // WC with the number density from the positions, WC with the continuity equation (δ-MPS),
+    // and the PPE.
+    let delta = SCENE.replace("Given(20.0))", "Given(20.0), density: Continuity(diffusion: 0.1))");
+    for (name, source, method) in
+        [("wc", SCENE, Method::Wc), ("wc δ-MPS", delta.as_str(), Method::Wc), ("ppe", SCENE, Method::Ppe)]
+    {
+        let scene = parse(source, Path::new("stirred_strip.ron")).unwrap().with_pressure_method(method).unwrap();
         let mut sim = scene.build().unwrap().simulation;
         // A deterministic stir of about 0.3 m/s in each component; the energy check, which
         // bounds kinetic energy by what gravity released, is given the stir's energy.
@@ -61,13 +66,13 @@ fn a_stirred_periodic_strip_keeps_its_momentum() {
         let (start, scale) = momentum(&sim);
         let mut steps = 0;
         while sim.time < scene.end_time {
-            sim.step().unwrap_or_else(|d| panic!("{method}: {d}"));
+            sim.step().unwrap_or_else(|d| panic!("{name}: {d}"));
             steps += 1;
         }
         let (end, stirred) = momentum(&sim);
         let change = (end - start).norm() / scale;
-        eprintln!("{method}: {steps} steps, momentum change {change:.2e} of Σρ|u| (now {:.2e})", stirred / scale);
-        assert!(stirred < 0.99 * scale, "{method}: the stir was not damped at all, the terms did nothing");
-        assert!(change < 1e-12, "{method}: momentum changed by {change:.2e} of Σρ|u|");
+        eprintln!("{name}: {steps} steps, momentum change {change:.2e} of Σρ|u| (now {:.2e})", stirred / scale);
+        assert!(stirred < 0.99 * scale, "{name}: the stir was not damped at all, the terms did nothing");
+        assert!(change < 1e-12, "{name}: momentum changed by {change:.2e} of Σρ|u|");
     }
 }

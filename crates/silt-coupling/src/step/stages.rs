@@ -11,11 +11,11 @@ use rayon::prelude::*;
 use silt_geometry::Motion;
 use silt_math::{Real, Sym2, Vec2};
 use silt_operators::{
-    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, Weight, gradient_conservative, gradient_min,
-    no_slip_velocity, number_density, strain_rate_corrected, viscous_term,
+    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, Weight, density_diffusion, gradient_conservative,
+    gradient_min, no_slip_velocity, number_density, number_density_rate, strain_rate_corrected, viscous_term,
 };
 use silt_particles::{Kind, Particles};
-use silt_pressure::{BufferPressure, Policy, PressureGradient, PressureInput, PressureReport};
+use silt_pressure::{BufferPressure, DensityEvolution, Policy, PressureGradient, PressureInput, PressureReport};
 use silt_rheology::{Rheology, Smagorinsky};
 
 /// The optional physics of a run, each a stage of the step; `None` where the scene left it off.
@@ -30,6 +30,27 @@ pub(super) struct Modules {
     artificial_viscosity: Option<ArtificialStage>,
     /// Particle shifting after the correction.
     shifting: Option<ShiftStage>,
+    /// The fluid's number density carried by the continuity equation (δ-MPS), when the
+    /// pressure method's policy asks for it.
+    continuity: Option<ContinuityStage>,
+}
+
+/// The continuity equation for the fluid's number density with its reused buffers.
+#[derive(Debug)]
+struct ContinuityStage {
+    /// δ c0 l0 [m²/s], the diffusion coefficient.
+    diffusivity: Real,
+    /// ṅ of every particle.
+    rate: Vec<Real>,
+    /// The evolved number density at the start of the step (n0 where not yet set).
+    previous: Vec<Real>,
+    /// Corrected gradients of `previous`.
+    gradient: Vec<Vec2>,
+    /// The diffusive term.
+    diffusion: Vec<Real>,
+    /// What the solver turns into pressure: the evolved value for fluid, the positions' for the
+    /// rest.
+    pressure_number_density: Vec<Real>,
 }
 
 /// Particle shifting with its reused buffers.
@@ -118,7 +139,18 @@ impl Modules {
         });
         let shifting =
             params.shifting.map(|settings| ShiftStage { settings, shifts: Vec::new(), partials: Vec::new() });
-        Ok(Modules { flow_viscosity, implicit_viscosity, artificial_viscosity, shifting })
+        let continuity = match policy.density_evolution {
+            DensityEvolution::Continuity { diffusion } => Some(ContinuityStage {
+                diffusivity: diffusion * policy.sound_speed().unwrap_or(0.0) * params.reference.particle_spacing,
+                rate: Vec::new(),
+                previous: Vec::new(),
+                gradient: Vec::new(),
+                diffusion: Vec::new(),
+                pressure_number_density: Vec::new(),
+            }),
+            DensityEvolution::Positions => None,
+        };
+        Ok(Modules { flow_viscosity, implicit_viscosity, artificial_viscosity, shifting, continuity })
     }
 }
 
@@ -328,7 +360,10 @@ impl Simulation {
                 weight: self.weight,
                 reference: self.params.reference,
             },
-            number_density: &self.particles.number_density,
+            number_density: match &self.modules.continuity {
+                Some(stage) => &stage.pressure_number_density,
+                None => &self.particles.number_density,
+            },
             velocity: &self.particles.velocity,
             rest_density: &self.particles.density,
             kind: &self.particles.kind,
@@ -545,6 +580,47 @@ impl Simulation {
         let mut n = std::mem::take(&mut self.particles.number_density);
         number_density(&self.stencil(), &mut n);
         self.particles.number_density = n;
+    }
+
+    /// Stage 5, the continuity equation (when the pressure policy asks for it): each fluid
+    /// particle's evolved number density takes `Δt (ṅ + δ c0 l0 D)` at x* with u*, `ṅ` the exact
+    /// rate of `Σ w` and `D` the corrected diffusion over the fluid (see
+    /// `silt_pressure::DensityEvolution::Continuity`); it starts at n0. The solver is given it
+    /// for fluid and the positions' value for the rest. Gather-only: the same at any thread
+    /// count.
+    pub(super) fn evolve_number_density(&mut self, dt: Real) {
+        let Some(mut stage) = self.modules.continuity.take() else { return };
+        let n = self.particles.len();
+        let n0 = self.params.reference.n0;
+        let fluid = &self.scratch.fluid;
+        stage.rate.resize(n, 0.0);
+        stage.gradient.resize(n, Vec2::zeros());
+        stage.diffusion.resize(n, 0.0);
+        stage.previous.clear();
+        stage.previous.extend(self.particles.evolved_number_density.iter().map(|&v| if v.is_nan() { n0 } else { v }));
+        let stencil = self.stencil();
+        number_density_rate(&stencil, &self.particles.velocity, &mut stage.rate);
+        density_diffusion(&stencil, &stage.previous, fluid, &mut stage.gradient, &mut stage.diffusion);
+        let diffusivity = stage.diffusivity;
+        let p = &mut self.particles;
+        p.evolved_number_density
+            .par_iter_mut()
+            .zip(stage.previous.par_iter())
+            .zip(stage.rate.par_iter().zip(stage.diffusion.par_iter()))
+            .zip(fluid.par_iter())
+            .with_min_len(MIN_ROWS)
+            .for_each(|(((evolved, previous), (rate, diffusion)), is_fluid)| {
+                *evolved = if *is_fluid { previous + dt * (rate + diffusivity * diffusion) } else { Real::NAN };
+            });
+        stage.pressure_number_density.clear();
+        stage.pressure_number_density.extend(
+            p.evolved_number_density
+                .iter()
+                .zip(&p.number_density)
+                .zip(fluid)
+                .map(|((e, g), f)| if *f { *e } else { *g }),
+        );
+        self.modules.continuity = Some(stage);
     }
 
     pub(super) fn gather_stats_with(&mut self, gravity: Vec2) -> StepStats {

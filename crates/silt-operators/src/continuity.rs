@@ -10,7 +10,7 @@
 //! doi:10.1016/j.cpc.2009.11.002
 
 use crate::Weight;
-use crate::corrected::Moments;
+use crate::corrected::corrected_gradient_at;
 use crate::operators::{Stencil, rows};
 use silt_math::{DIM_REAL, Real, Vec2};
 
@@ -33,26 +33,7 @@ pub fn number_density_rate<W: Weight>(stencil: &Stencil<'_, W>, velocity: &[Vec2
 /// as they are): `M_i⁻¹ Σ_j (φ_j − φ_i) x_ij w / r²`, exact for linear fields; the plain MPS
 /// gradient where `M_i` is nearly singular.
 fn member_gradient<W: Weight>(stencil: &Stencil<'_, W>, field: &[Real], members: &[bool], out: &mut [Vec2]) {
-    let n0 = stencil.reference.n0;
-    let plain = DIM_REAL / n0;
-    rows(out, |i| {
-        if !members[i] {
-            return Vec2::zeros();
-        }
-        let mut moments = Moments::default();
-        let mut sum = Vec2::zeros();
-        stencil.for_each_pair(i, |j, x_ij, r2, w| {
-            if members[j] {
-                let c = w / r2;
-                moments.add(x_ij, c);
-                sum += x_ij * ((field[j] - field[i]) * c);
-            }
-        });
-        match moments.inverse(n0) {
-            Some((xx, xy, yy)) => Vec2::new(xx * sum.x + xy * sum.y, xy * sum.x + yy * sum.y),
-            None => sum * plain,
-        }
-    });
+    rows(out, |i| if members[i] { corrected_gradient_at(stencil, field, i, |j| members[j]) } else { Vec2::zeros() });
 }
 
 /// The diffusive term of δ-SPH in MPS form with Antuono's correction, over the particles in

@@ -99,21 +99,31 @@ impl VelocityGradient {
 /// `M_i` is nearly singular (see [`Moments::inverse`]), the plain gradient. One pass over the
 /// neighbours.
 pub fn gradient_corrected<W: Weight>(stencil: &Stencil<'_, W>, field: &[Real], out: &mut [Vec2]) {
+    rows(out, |i| corrected_gradient_at(stencil, field, i, |_| true));
+}
+
+/// Row `i` of [`gradient_corrected`] over the neighbours `j` with `member(j)`.
+#[inline]
+pub(crate) fn corrected_gradient_at<W: Weight>(
+    stencil: &Stencil<'_, W>,
+    field: &[Real],
+    i: usize,
+    member: impl Fn(usize) -> bool,
+) -> Vec2 {
     let n0 = stencil.reference.n0;
-    let plain = DIM_REAL / n0;
-    rows(out, |i| {
-        let mut moments = Moments::default();
-        let mut sum = Vec2::zeros();
-        stencil.for_each_pair(i, |j, x_ij, r2, w| {
+    let mut moments = Moments::default();
+    let mut sum = Vec2::zeros();
+    stencil.for_each_pair(i, |j, x_ij, r2, w| {
+        if member(j) {
             let c = w / r2;
             moments.add(x_ij, c);
             sum += x_ij * ((field[j] - field[i]) * c);
-        });
-        match moments.inverse(n0) {
-            Some((xx, xy, yy)) => Vec2::new(xx * sum.x + xy * sum.y, xy * sum.x + yy * sum.y),
-            None => sum * plain,
         }
     });
+    match moments.inverse(n0) {
+        Some((xx, xy, yy)) => Vec2::new(xx * sum.x + xy * sum.y, xy * sum.x + yy * sum.y),
+        None => sum * (DIM_REAL / n0),
+    }
 }
 
 /// Terms of the second-order Taylor polynomial in the scaled separation `q = x_ij / r_e`:

@@ -217,7 +217,11 @@ pub enum DensityEvolution {
     /// pressure no longer resists particles clustering in a shearing flow: the Poiseuille film's
     /// velocity error is 9.3 % (0.28 %), the Bingham film's 17 % (1.3 %), the 24° μ(I) incline's
     /// 104 % (10 %), and the jet scour diverges with particles overlapping. It needs particle
-    /// shifting beside it (δ+-SPH does), which is the next step.
+    /// shifting beside it (δ+-SPH does), which is the next step: with shifting on as well the
+    /// channel's drift is back to 0.39 %, the dam-break front speed within 1.3 % and the
+    /// Lobovsky mean pressure after arrival within 10 %, but the films are still off (3.6 % and
+    /// 9.6 %), and the WC step costs twice the plain one. A shift does not yet correct the
+    /// evolved number density to first order.
     Continuity {
         /// δ (about 0.1).
         diffusion: Real,

@@ -303,18 +303,14 @@ fn weakly_compressible_walls_carry_the_fluid_pressure_plus_the_hydrostatic_step(
     let mut p = vec![0.0; n.len()];
     wc.solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p).unwrap();
     let mut checked = 0;
-    for i in 0..n.len() {
+    for (i, &p_i) in p.iter().enumerate() {
         let x = s.positions[i].x;
         let interior = x > 5.0 * L0 && x < (nx - 3) as Real * L0;
         // Rows 2 (wall) and 1 (first dummy) have fluid within r_e = 2.1 l0; row 0 has none.
         let row = (s.positions[i].y / L0).round() as usize;
         if s.kind[i] != Kind::Fluid && interior {
             let expected = if row >= 1 { rho * g * depth(i) } else { 0.0 };
-            assert!(
-                (p[i] - expected).abs() <= 1e-9 * expected,
-                "boundary row {row} at x = {x}: {} vs {expected}",
-                p[i]
-            );
+            assert!((p_i - expected).abs() <= 1e-9 * expected, "boundary row {row} at x = {x}: {p_i} vs {expected}");
             checked += 1;
         }
     }

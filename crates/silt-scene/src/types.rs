@@ -800,7 +800,7 @@ impl Scene {
                 };
                 positive(field, value, "[m/s]", out);
                 if let silt_pressure::DensityEvolution::Continuity { diffusion } = p.density
-                    && !(diffusion >= 0.0 && diffusion <= 1.0)
+                    && !(0.0..=1.0).contains(&diffusion)
                 {
                     out.push(Invalid::new(
                         "pressure.density.diffusion",

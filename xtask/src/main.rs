@@ -124,7 +124,11 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Metho
             Ok(r) => {
                 for (metric, value) in &r.metrics {
                     let tol = match (r.tolerances.get(metric), r.targets.get(metric)) {
-                        (Some(t), _) => format!(" (tolerance {t})"),
+                        (Some(t), Some(target)) => format!(
+                            " (tolerance {t}; target {target}, {})",
+                            if target.met_by(*value) { "met" } else { "missed" }
+                        ),
+                        (Some(t), None) => format!(" (tolerance {t})"),
                         (None, Some(t)) => {
                             format!(" (target {t}, {})", if t.met_by(*value) { "met" } else { "missed" })
                         }
@@ -132,7 +136,7 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Metho
                     };
                     eprintln!("  {metric:<36} {value:>10.4}{tol}");
                 }
-                if let Some(target) = r.targets.get("observed_order") {
+                if let (Some(target), false) = (r.targets.get("observed_order"), r.resolution.is_empty()) {
                     let order = r.observed_order();
                     let met = if target.met_by(order) { "met" } else { "missed" };
                     eprintln!("  {:<36} {order:>10.4} (target {target}, {met})", "observed_order");

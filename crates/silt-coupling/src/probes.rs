@@ -117,8 +117,11 @@ impl Probe {
             }
             Probe::WaterLevel { x } => {
                 let half = 0.5 * sim.reference().particle_spacing;
+                // A gauge exactly between two columns of the lattice sees both: without the
+                // margin the rounding of x ± l0/2 could leave it seeing neither.
+                let reach = half * (1.0 + 1e-9);
                 fluid()
-                    .filter(|&i| (p.position[i].x - x).abs() <= half)
+                    .filter(|&i| (p.position[i].x - x).abs() <= reach)
                     .map(|i| p.position[i].y + half)
                     .fold(0.0, Real::max)
             }

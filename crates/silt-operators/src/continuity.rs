@@ -29,8 +29,7 @@ pub fn number_density_rate<W: Weight>(stencil: &Stencil<'_, W>, velocity: &[Vec2
     });
 }
 
-/// Corrected gradient of `field` over the neighbours in `members` (rows outside it are left
-/// as they are): `M_i⁻¹ Σ_j (φ_j − φ_i) x_ij w / r²`, exact for linear fields; the plain MPS
+/// Corrected gradient of `field` over the neighbours in `members` (rows outside it get 0): `M_i⁻¹ Σ_j (φ_j − φ_i) x_ij w / r²`, exact for linear fields; the plain MPS
 /// gradient where `M_i` is nearly singular.
 fn member_gradient<W: Weight>(stencil: &Stencil<'_, W>, field: &[Real], members: &[bool], out: &mut [Vec2]) {
     rows(out, |i| if members[i] { corrected_gradient_at(stencil, field, i, |j| members[j]) } else { Vec2::zeros() });

@@ -11,7 +11,8 @@ pub enum Kind {
     Fluid = 0,
     /// A boundary particle of the first wall layer: it carries pressure.
     Wall = 1,
-    /// A boundary particle behind the wall layer: it only completes the number density.
+    /// A boundary particle behind the wall layer: it completes the number density, and carries a
+    /// pressure only where the pressure method extrapolates the fluid's onto every boundary layer.
     Dummy = 2,
 }
 

@@ -125,6 +125,14 @@ impl Scene {
         if self.physics.shifting.settings().is_some() {
             modules.push("particle shifting".into());
         }
+        if let PressureScheme::WeaklyCompressible(wc) = &self.pressure {
+            if wc.wall_pressure == silt_pressure::WallPressure::Extrapolated {
+                modules.push("walls: pressure extrapolated from the fluid".into());
+            }
+            if let silt_pressure::DensityEvolution::Continuity { diffusion } = wc.density {
+                modules.push(format!("number density: continuity equation (δ-MPS, δ = {diffusion})"));
+            }
+        }
         if self.domain.periodic_x {
             modules.push("periodic x".into());
         }

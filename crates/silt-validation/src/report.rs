@@ -113,17 +113,20 @@ impl Record {
         crate::metrics::observed_order(&points)
     }
 
-    /// Each target whose metric the record has (`observed_order` from the study, where there is
-    /// one), with the value and whether it is met. A metric of another run's spacings (a full
-    /// run's `_at_l0_0.01` in a quick record) is not there and is left out.
+    /// Each target with the record's value of its metric and whether it is met. Left out: a
+    /// metric of a spacing this run did not have (a full run's `_at_l0_0.01` in a quick record)
+    /// and `observed_order` without a study. Any other metric the record lacks (a variant that
+    /// diverged and reports `*_diverged` instead) is NaN: missed.
     pub fn target_outcomes(&self) -> Vec<(&str, crate::Target, f64, bool)> {
         self.targets
             .iter()
             .filter_map(|(metric, target)| {
                 let value = if metric == "observed_order" {
                     Some(self.observed_order()).filter(|_| !self.resolution.is_empty())
-                } else {
+                } else if metric.contains("_at_l0_") {
                     self.metrics.get(metric).copied()
+                } else {
+                    Some(self.metrics.get(metric).copied().unwrap_or(f64::NAN))
                 }?;
                 Some((metric.as_str(), *target, value, target.met_by(value)))
             })
@@ -512,7 +515,7 @@ fn write_summary(md: &mut String, records: &[Record]) {
         let met = outcomes.iter().filter(|m| **m).count();
         let _ = writeln!(
             md,
-            "Targets not yet enforced by a tolerance: {met} of {} met; each one missed is listed below.\n",
+            "Targets (the project's, beside the tolerances): {met} of {} met; each one missed is listed below.\n",
             outcomes.len()
         );
     }
@@ -589,7 +592,11 @@ pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
             match r.tolerances.get(name) {
                 Some(tol) => {
                     let ok = value.is_finite() && value <= tol;
-                    let _ = writeln!(md, "| {name} | {value:.4} | {tol} | {} |", if ok { "yes" } else { "**no**" });
+                    let target = r.targets.get(name).map_or(String::new(), |t| {
+                        format!("; target {t}, {}", if t.met_by(*value) { "met" } else { "missed" })
+                    });
+                    let _ =
+                        writeln!(md, "| {name} | {value:.4} | {tol}{target} | {} |", if ok { "yes" } else { "**no**" });
                 }
                 None => match r.targets.get(name) {
                     Some(target) => {
@@ -602,7 +609,7 @@ pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
                 },
             }
         }
-        if let Some(target) = r.targets.get("observed_order") {
+        if let (Some(target), false) = (r.targets.get("observed_order"), r.resolution.is_empty()) {
             let order = r.observed_order();
             let met = if target.met_by(order) { "target met" } else { "target missed" };
             let _ = writeln!(md, "| observed_order | {order:.4} | target {target} (reported) | {met} |");
@@ -733,9 +740,14 @@ mod summary_tests {
             record("poiseuille", &[("error", 0.05)], &[("error", 0.01)], &[(0.02, 0.04), (0.01, 0.01)]);
         converging.targets.insert("observed_order".to_string(), crate::Target::Min(1.0));
         converging.targets.insert("error".to_string(), crate::Target::Max(0.005));
+        // A metric the record lacks (a variant that diverged) is missed; one of a spacing the
+        // run did not have is left out.
+        converging.targets.insert("slope26_error".to_string(), crate::Target::Max(0.05));
+        converging.targets.insert("error_at_l0_0.001".to_string(), crate::Target::Max(0.05));
         let mut md = String::new();
         write_summary(&mut md, &[converging]);
-        assert!(md.contains("1 of 2 met"), "{md}");
+        assert!(md.contains("1 of 3 met"), "{md}");
+        assert!(md.contains("target missed: slope26_error = NaN"), "{md}");
         assert!(md.contains("poiseuille (wc): target missed: error = 0.0100, target ≤ 0.005"), "{md}");
         assert!(!md.contains("observed_order"), "{md}");
     }

@@ -124,13 +124,10 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Metho
             Ok(r) => {
                 for (metric, value) in &r.metrics {
                     let tol = match (r.tolerances.get(metric), r.targets.get(metric)) {
-                        (Some(t), Some(target)) => format!(
-                            " (tolerance {t}; target {target}, {})",
-                            if target.met_by(*value) { "met" } else { "missed" }
-                        ),
+                        (Some(t), Some(target)) => format!(" (tolerance {t}; {})", target.describe(*value)),
                         (Some(t), None) => format!(" (tolerance {t})"),
                         (None, Some(t)) => {
-                            format!(" (target {t}, {})", if t.met_by(*value) { "met" } else { "missed" })
+                            format!(" ({})", t.describe(*value))
                         }
                         (None, None) => String::new(),
                     };
@@ -138,8 +135,7 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Metho
                 }
                 if let (Some(target), false) = (r.targets.get("observed_order"), r.resolution.is_empty()) {
                     let order = r.observed_order();
-                    let met = if target.met_by(order) { "met" } else { "missed" };
-                    eprintln!("  {:<36} {order:>10.4} (target {target}, {met})", "observed_order");
+                    eprintln!("  {:<36} {order:>10.4} ({})", "observed_order", target.describe(order));
                 }
                 let verdict =
                     if r.status == Status::Diverged { "DIVERGED".to_string() } else { r.verdict().to_string() };

@@ -14,53 +14,49 @@ use crate::corrected::corrected_gradient_at;
 use crate::operators::{Stencil, rows};
 use silt_math::{DIM_REAL, Real, Vec2};
 
-/// `ṅ_i = Σ_j w'(r_ij) e_ij · (u_j − u_i)` over every neighbour, with `e_ij = x_ij / r`: the exact
-/// time derivative of `n_i = Σ_j w(r_ij)` for the given velocities, so that integrating it
-/// follows the number density of the positions (to the time discretisation) and a term added to
-/// it is carried along.
-pub fn number_density_rate<W: Weight>(stencil: &Stencil<'_, W>, velocity: &[Vec2], out: &mut [Real]) {
-    rows(out, |i| {
-        let mut rate = 0.0;
-        stencil.for_each_pair(i, |j, x_ij, r2, _| {
-            let r = r2.sqrt();
-            rate += stencil.weight.derivative(r) * x_ij.dot(&(velocity[j] - velocity[i])) / r;
-        });
-        rate
-    });
-}
-
-/// Corrected gradient of `field` over the neighbours in `members` (rows outside it get 0): `M_i⁻¹ Σ_j (φ_j − φ_i) x_ij w / r²`, exact for linear fields; the plain MPS
-/// gradient where `M_i` is nearly singular.
+/// Corrected gradient of `field` over the neighbours in `members` (rows outside it get 0):
+/// `M_i⁻¹ Σ_j (φ_j − φ_i) x_ij w / r²`, exact for linear fields; the plain MPS gradient where
+/// `M_i` is nearly singular.
 fn member_gradient<W: Weight>(stencil: &Stencil<'_, W>, field: &[Real], members: &[bool], out: &mut [Vec2]) {
     rows(out, |i| if members[i] { corrected_gradient_at(stencil, field, i, |j| members[j]) } else { Vec2::zeros() });
 }
 
-/// The diffusive term of δ-SPH in MPS form with Antuono's correction, over the particles in
-/// `members` (fluid): `D_i = (2d/(λ n0)) Σ_j [φ_j − φ_i − ½ (∇φ_i + ∇φ_j) · x_ij] w_ij`, where
-/// `∇φ` is the corrected gradient over the members (written to `gradient`). The bracket is zero
-/// for a linear field, so a hydrostatic profile is not diffused away; the pair terms are
-/// antisymmetric, so `Σ_i D_i = 0`: the total is conserved. Rows outside `members` get 0.
-pub fn density_diffusion<W: Weight>(
+/// The rate of change of the number density `field` of the particles in `members` (fluid) by
+/// the continuity equation with a diffusive term, `ṅ_i + κ D_i` (rows outside `members` get 0):
+/// - `ṅ_i = Σ_j w'(r_ij) e_ij · (u_j − u_i)` over every neighbour (`e_ij = x_ij / r`), the exact
+///   time derivative of `Σ_j w(r_ij)` for the given velocities, so that integrating it follows
+///   the positions' number density (to the time discretisation) and carries the diffusion along;
+/// - `D_i = (2d/(λ n0)) Σ_j [φ_j − φ_i − ½ (∇φ_i + ∇φ_j) · x_ij] w_ij` over the members, the
+///   δ-SPH term in MPS form with Antuono's correction, `∇φ` the corrected gradient over the
+///   members (written to `gradient`). The bracket is zero for a linear field, so a hydrostatic
+///   profile is not diffused away; the pair terms are antisymmetric, so `Σ_i D_i = 0`.
+///
+/// Two passes over the neighbours: the gradients, then both terms together.
+pub fn continuity_rate<W: Weight>(
     stencil: &Stencil<'_, W>,
+    velocity: &[Vec2],
     field: &[Real],
     members: &[bool],
+    diffusivity: Real,
     gradient: &mut [Vec2],
     out: &mut [Real],
 ) {
     member_gradient(stencil, field, members, gradient);
     let gradient = &*gradient;
-    let scale = 2.0 * DIM_REAL / (stencil.reference.lambda * stencil.reference.n0);
+    let scale = diffusivity * 2.0 * DIM_REAL / (stencil.reference.lambda * stencil.reference.n0);
     rows(out, |i| {
         if !members[i] {
             return 0.0;
         }
-        let mut sum = 0.0;
-        stencil.for_each_pair(i, |j, x_ij, _, w| {
+        let (mut rate, mut diffusion) = (0.0, 0.0);
+        stencil.for_each_pair(i, |j, x_ij, r2, w| {
+            let r = r2.sqrt();
+            rate += stencil.weight.derivative(r) * x_ij.dot(&(velocity[j] - velocity[i])) / r;
             if members[j] {
-                sum += (field[j] - field[i] - 0.5 * (gradient[i] + gradient[j]).dot(&x_ij)) * w;
+                diffusion += (field[j] - field[i] - 0.5 * (gradient[i] + gradient[j]).dot(&x_ij)) * w;
             }
         });
-        sum * scale
+        rate + diffusion * scale
     });
 }
 
@@ -95,8 +91,11 @@ mod tests {
         let (positions, list, weight, reference) = cloud(0.2);
         let velocity: Vec<Vec2> = positions.iter().map(|x| vec2(x.y * x.y * 30.0, -x.x * 20.0)).collect();
         let stencil = Stencil { neighbours: &list, positions: &positions, weight, reference };
+        let (members, field) = (vec![true; positions.len()], vec![reference.n0; positions.len()]);
+        let mut gradient = vec![Vec2::zeros(); positions.len()];
         let mut rate = vec![0.0; positions.len()];
-        number_density_rate(&stencil, &velocity, &mut rate);
+        // Without diffusion, the rate alone.
+        continuity_rate(&stencil, &velocity, &field, &members, 0.0, &mut gradient, &mut rate);
         // Central difference of n over ±dt along the velocity field.
         let dt = 1e-6;
         let n_at = |sign: Real| {
@@ -120,13 +119,15 @@ mod tests {
         let members = vec![true; positions.len()];
         let mut gradient = vec![Vec2::zeros(); positions.len()];
         let mut out = vec![0.0; positions.len()];
+        // At rest, the diffusion alone.
+        let rest = vec![Vec2::zeros(); positions.len()];
         let linear: Vec<Real> = positions.iter().map(|x| 3.0 + 2.0 * x.x - 5.0 * x.y).collect();
-        density_diffusion(&stencil, &linear, &members, &mut gradient, &mut out);
+        continuity_rate(&stencil, &rest, &linear, &members, 1.0, &mut gradient, &mut out);
         let largest = out.iter().fold(0.0, |a: Real, b| a.max(b.abs()));
         assert!(largest < 1e-9, "a linear field is diffused by {largest:e}");
         // A bump is flattened (its peak falls) and its total is kept.
         let bump: Vec<Real> = positions.iter().map(|x| (-((x - vec2(0.1, 0.1)).norm_squared()) / 1e-3).exp()).collect();
-        density_diffusion(&stencil, &bump, &members, &mut gradient, &mut out);
+        continuity_rate(&stencil, &rest, &bump, &members, 1.0, &mut gradient, &mut out);
         let total: Real = out.iter().sum();
         let scale: Real = out.iter().map(|v| v.abs()).sum();
         assert!(total.abs() < 1e-12 * scale, "Σ D = {total:e} of Σ|D| = {scale:e}");

@@ -15,7 +15,7 @@ mod corrected;
 mod kernels;
 mod operators;
 
-pub use continuity::{density_diffusion, number_density_rate};
+pub use continuity::continuity_rate;
 pub use corrected::{Moments, VelocityGradient, gradient_corrected, laplacian_least_squares};
 pub use kernels::{Kernel, KernelWeight, Koshizuka1996, Reference, Weight, Wendland1995};
 pub use operators::{

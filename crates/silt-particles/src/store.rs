@@ -89,8 +89,9 @@ pub struct Particles {
     pub viscosity: Vec<Real>,
     /// Particle number density n (dimensionless, MPS).
     pub number_density: Vec<Real>,
-    /// The number density carried by the continuity equation, for a weakly compressible run
-    /// that takes its pressure from it instead of from the positions (NaN until first set).
+    /// The number density a weakly compressible run with the continuity equation turns into
+    /// pressure: carried by that equation for fluid, the positions' value for boundary particles
+    /// (NaN until first set).
     pub evolved_number_density: Vec<Real>,
     /// Passive marker carried with the particle (0: none), for showing internal deformation.
     pub tracer: Vec<u8>,

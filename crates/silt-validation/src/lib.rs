@@ -168,6 +168,10 @@ impl Target {
             Target::Min(bound) => value >= bound,
         }
     }
+    /// `target ≤ 0.02, met` (or `missed`) for `value`: how reports show it.
+    pub fn describe(&self, value: f64) -> String {
+        format!("target {self}, {}", if self.met_by(value) { "met" } else { "missed" })
+    }
 }
 
 impl std::fmt::Display for Target {

@@ -592,16 +592,13 @@ pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
             match r.tolerances.get(name) {
                 Some(tol) => {
                     let ok = value.is_finite() && value <= tol;
-                    let target = r.targets.get(name).map_or(String::new(), |t| {
-                        format!("; target {t}, {}", if t.met_by(*value) { "met" } else { "missed" })
-                    });
+                    let target = r.targets.get(name).map_or(String::new(), |t| format!("; {}", t.describe(*value)));
                     let _ =
                         writeln!(md, "| {name} | {value:.4} | {tol}{target} | {} |", if ok { "yes" } else { "**no**" });
                 }
                 None => match r.targets.get(name) {
                     Some(target) => {
-                        let met = if target.met_by(*value) { "target met" } else { "target missed" };
-                        let _ = writeln!(md, "| {name} | {value:.4} | target {target} (reported) | {met} |");
+                        let _ = writeln!(md, "| {name} | {value:.4} | (reported) | {} |", target.describe(*value));
                     }
                     None => {
                         let _ = writeln!(md, "| {name} | {value:.4} | (reported) | |");
@@ -611,8 +608,7 @@ pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
         }
         if let (Some(target), false) = (r.targets.get("observed_order"), r.resolution.is_empty()) {
             let order = r.observed_order();
-            let met = if target.met_by(order) { "target met" } else { "target missed" };
-            let _ = writeln!(md, "| observed_order | {order:.4} | target {target} (reported) | {met} |");
+            let _ = writeln!(md, "| observed_order | {order:.4} | (reported) | {} |", target.describe(order));
         }
         if let Some(note) = &r.note {
             let _ = writeln!(md, "\nNote: {note}");

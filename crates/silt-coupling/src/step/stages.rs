@@ -11,8 +11,8 @@ use rayon::prelude::*;
 use silt_geometry::Motion;
 use silt_math::{Real, Sym2, Vec2};
 use silt_operators::{
-    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, Weight, density_diffusion, gradient_conservative,
-    gradient_min, no_slip_velocity, number_density, number_density_rate, strain_rate_corrected, viscous_term,
+    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, Weight, continuity_rate, gradient_conservative,
+    gradient_min, no_slip_velocity, number_density, strain_rate_corrected, viscous_term,
 };
 use silt_particles::{Kind, Particles};
 use silt_pressure::{BufferPressure, DensityEvolution, Policy, PressureGradient, PressureInput, PressureReport};
@@ -40,17 +40,10 @@ pub(super) struct Modules {
 struct ContinuityStage {
     /// δ c0 l0 [m²/s], the diffusion coefficient.
     diffusivity: Real,
-    /// ṅ of every particle.
+    /// ṅ + δ c0 l0 D of every particle.
     rate: Vec<Real>,
-    /// The evolved number density at the start of the step (n0 where not yet set).
-    previous: Vec<Real>,
-    /// Corrected gradients of `previous`.
+    /// Corrected gradients of the evolved number density.
     gradient: Vec<Vec2>,
-    /// The diffusive term.
-    diffusion: Vec<Real>,
-    /// What the solver turns into pressure: the evolved value for fluid, the positions' for the
-    /// rest.
-    pressure_number_density: Vec<Real>,
 }
 
 /// Particle shifting with its reused buffers.
@@ -143,10 +136,7 @@ impl Modules {
             DensityEvolution::Continuity { diffusion } => Some(ContinuityStage {
                 diffusivity: diffusion * policy.sound_speed().unwrap_or(0.0) * params.reference.particle_spacing,
                 rate: Vec::new(),
-                previous: Vec::new(),
                 gradient: Vec::new(),
-                diffusion: Vec::new(),
-                pressure_number_density: Vec::new(),
             }),
             DensityEvolution::Positions => None,
         };
@@ -360,9 +350,10 @@ impl Simulation {
                 weight: self.weight,
                 reference: self.params.reference,
             },
-            number_density: match &self.modules.continuity {
-                Some(stage) => &stage.pressure_number_density,
-                None => &self.particles.number_density,
+            number_density: if self.modules.continuity.is_some() {
+                &self.particles.evolved_number_density
+            } else {
+                &self.particles.number_density
             },
             velocity: &self.particles.velocity,
             rest_density: &self.particles.density,
@@ -583,43 +574,48 @@ impl Simulation {
     }
 
     /// Stage 5, the continuity equation (when the pressure policy asks for it): each fluid
-    /// particle's evolved number density takes `Δt (ṅ + δ c0 l0 D)` at x* with u*, `ṅ` the exact
-    /// rate of `Σ w` and `D` the corrected diffusion over the fluid (see
-    /// `silt_pressure::DensityEvolution::Continuity`); it starts at n0. The solver is given it
-    /// for fluid and the positions' value for the rest. Gather-only: the same at any thread
-    /// count.
+    /// particle's evolved number density takes `Δt (ṅ + δ c0 l0 D)` at x* with u*
+    /// (`silt_operators::continuity_rate`; see `silt_pressure::DensityEvolution::Continuity`);
+    /// a fluid particle starts at n0. Boundary particles carry the positions' value in the same
+    /// column, so that it is what the solver turns into pressure, and a buffer particle released
+    /// into the fluid starts from it. Gather-only: the same at any thread count.
     pub(super) fn evolve_number_density(&mut self, dt: Real) {
         let Some(mut stage) = self.modules.continuity.take() else { return };
         let n = self.particles.len();
         let n0 = self.params.reference.n0;
         let fluid = &self.scratch.fluid;
-        stage.rate.resize(n, 0.0);
-        stage.gradient.resize(n, Vec2::zeros());
-        stage.diffusion.resize(n, 0.0);
-        stage.previous.clear();
-        stage.previous.extend(self.particles.evolved_number_density.iter().map(|&v| if v.is_nan() { n0 } else { v }));
-        let stencil = self.stencil();
-        number_density_rate(&stencil, &self.particles.velocity, &mut stage.rate);
-        density_diffusion(&stencil, &stage.previous, fluid, &mut stage.gradient, &mut stage.diffusion);
-        let diffusivity = stage.diffusivity;
         let p = &mut self.particles;
         p.evolved_number_density
             .par_iter_mut()
-            .zip(stage.previous.par_iter())
-            .zip(stage.rate.par_iter().zip(stage.diffusion.par_iter()))
+            .zip(p.number_density.par_iter())
             .zip(fluid.par_iter())
             .with_min_len(MIN_ROWS)
-            .for_each(|(((evolved, previous), (rate, diffusion)), is_fluid)| {
-                *evolved = if *is_fluid { previous + dt * (rate + diffusivity * diffusion) } else { Real::NAN };
+            .for_each(|((evolved, positions), is_fluid)| {
+                if !is_fluid {
+                    *evolved = *positions;
+                } else if evolved.is_nan() {
+                    *evolved = n0;
+                }
             });
-        stage.pressure_number_density.clear();
-        stage.pressure_number_density.extend(
-            p.evolved_number_density
-                .iter()
-                .zip(&p.number_density)
-                .zip(fluid)
-                .map(|((e, g), f)| if *f { *e } else { *g }),
+        stage.rate.resize(n, 0.0);
+        stage.gradient.resize(n, Vec2::zeros());
+        let stencil = self.stencil();
+        let p = &self.particles;
+        continuity_rate(
+            &stencil,
+            &p.velocity,
+            &p.evolved_number_density,
+            fluid,
+            stage.diffusivity,
+            &mut stage.gradient,
+            &mut stage.rate,
         );
+        self.particles
+            .evolved_number_density
+            .par_iter_mut()
+            .zip(stage.rate.par_iter())
+            .with_min_len(MIN_ROWS)
+            .for_each(|(evolved, rate)| *evolved += dt * rate);
         self.modules.continuity = Some(stage);
     }
 

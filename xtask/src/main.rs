@@ -8,9 +8,13 @@
 //! - `bench`: runs the criterion benchmarks and prints particle-steps per second, then times the
 //!   whole dam break with each pressure method; `--filter F` runs only the criterion benchmarks
 //!   matching F, `--end-to-end [--sim-time T]` only the dam break, `--modules` only the
-//!   overhead of the physics modules on a Newtonian step (compiled in against compiled out).
+//!   overhead of the physics modules on a Newtonian step (compiled in against compiled out),
+//!   `--peers [--spacing L0] [--method M]` only the dam break beside the DFSPH peers, one thread
+//!   each (see `peers.rs`).
 //!
 //! The alias in `.cargo/config.toml` builds this in release mode, since validation runs physics.
+
+mod peers;
 
 use clap::{Parser, Subcommand};
 use silt_pressure::Method;
@@ -86,6 +90,20 @@ enum Task {
         /// the ratio of the medians (target ≤ 1.05).
         #[arg(long)]
         modules: bool,
+        /// Only the dam break beside the peers, one thread each, in this one invocation: Silt's
+        /// methods and salva2d's DFSPH (built from its crate, with silt-benches' `peers`
+        /// feature), and SPlisHSPlasH's DFSPH when Python's `pysplishsplash` imports; wall
+        /// seconds per simulated second, steps, the front-speed error and Silt over the faster
+        /// peer. Writes the peers' points of the accuracy–cost chart
+        /// (validation/dam_break/peers_measured.csv, with the date and machine).
+        #[arg(long)]
+        peers: bool,
+        /// Spacings of `--peers` [m] (repeat; default 0.02 and 0.01).
+        #[arg(long)]
+        spacing: Vec<f64>,
+        /// Silt's methods in `--peers` (default both).
+        #[arg(long, value_enum)]
+        method: Vec<Method>,
     },
 }
 
@@ -385,6 +403,9 @@ fn main() -> ExitCode {
         Task::Validate { quick, full: _, case, report, method, bless } => validate(quick, case, report, method, bless),
         Task::Stability { quick, report, sweep } => stability(quick, report, sweep),
         Task::Bench { modules: true, .. } => modules_overhead(),
+        Task::Bench { peers: true, sim_time, spacing, method, .. } => {
+            peers::run(&workspace_root(), sim_time, spacing, method)
+        }
         Task::Bench { end_to_end: true, sim_time, .. } => end_to_end(sim_time),
         Task::Bench { filter: Some(f), .. } => bench(Some(f)),
         Task::Bench { sim_time, .. } => match bench(None) {

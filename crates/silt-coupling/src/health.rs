@@ -1,5 +1,6 @@
 //! Health checks after each step: a run that goes unstable stops with a diagnosis.
 
+use crate::outflow::Bounds;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
@@ -18,6 +19,11 @@ pub struct HealthLimits {
     /// fluid. Default 2.
     #[serde(default = "default_energy_factor")]
     pub max_energy_factor: Real,
+    /// Largest share of the fluid that may leave through the sides of the domain no wall
+    /// closes (a splash over an open top): past it the run stops, since the flow it was set up
+    /// for has gone. Default 0.01.
+    #[serde(default = "default_max_lost_fraction")]
+    pub max_lost_fraction: Real,
 }
 
 fn default_max_density_ratio() -> Real {
@@ -26,10 +32,17 @@ fn default_max_density_ratio() -> Real {
 fn default_energy_factor() -> Real {
     2.0
 }
+fn default_max_lost_fraction() -> Real {
+    0.01
+}
 
 impl Default for HealthLimits {
     fn default() -> Self {
-        Self { max_density_ratio: default_max_density_ratio(), max_energy_factor: default_energy_factor() }
+        Self {
+            max_density_ratio: default_max_density_ratio(),
+            max_energy_factor: default_energy_factor(),
+            max_lost_fraction: default_max_lost_fraction(),
+        }
     }
 }
 
@@ -38,8 +51,11 @@ impl Default for HealthLimits {
 pub enum DivergenceReason {
     /// A position, velocity or pressure became NaN or infinite.
     NotFinite,
-    /// A fluid particle left the domain box by more than half a spacing.
+    /// A fluid particle went more than half a spacing past a side of the domain box that a
+    /// wall closes (through the wall).
     LeftDomain,
+    /// More fluid than the health limit allows left through the open sides of the domain.
+    FluidLost,
     /// A fluid particle's n/n0 exceeded the limit.
     Compressed,
     /// Kinetic energy grew beyond what gravity released.
@@ -88,8 +104,10 @@ pub struct StepStats {
     max_density_index: usize,
     /// First particle with a non-finite value.
     non_finite_index: Option<usize>,
-    /// First fluid particle outside the domain.
+    /// First fluid particle past a closed side of the domain.
     escaped_index: Option<usize>,
+    /// Fluid particles past an open side of the domain (removed at the start of the next step).
+    pub n_leaving: usize,
 }
 
 const CHUNK: usize = 4096;
@@ -108,16 +126,18 @@ impl StepStats {
         }
         self.non_finite_index = self.non_finite_index.or(o.non_finite_index);
         self.escaped_index = self.escaped_index.or(o.escaped_index);
+        self.n_leaving += o.n_leaving;
         self
     }
 
-    /// Computes the figures; `partials` is reused scratch.
+    /// Computes the figures; `partials` is reused scratch. `bounds` say when a fluid particle
+    /// went through a wall and when it is leaving through an open side.
     pub(crate) fn gather(
         particles: &Particles,
         particle_volume: Real,
         n0: Real,
         gravity: Vec2,
-        domain: (Vec2, Vec2),
+        bounds: Bounds,
         partials: &mut Vec<StepStats>,
     ) -> StepStats {
         let n = particles.len();
@@ -147,8 +167,12 @@ impl StepStats {
                     s.max_density_ratio = ratio;
                     s.max_density_index = i;
                 }
-                let inside = x.x >= domain.0.x && x.x <= domain.1.x && x.y >= domain.0.y && x.y <= domain.1.y;
-                if s.escaped_index.is_none() && !inside {
+                // Past an open side the particle has left the problem (removed at the start of
+                // the next step); past a closed one it went through a wall.
+                if bounds.leaving(x) {
+                    s.n_leaving += 1;
+                }
+                if s.escaped_index.is_none() && bounds.leaked(x) {
                     s.escaped_index = Some(i);
                 }
             }

@@ -12,6 +12,7 @@ mod config;
 mod friction;
 mod health;
 mod open;
+mod outflow;
 mod probes;
 mod step;
 mod viscous;
@@ -20,7 +21,8 @@ pub use config::{ArtificialViscositySettings, BodyState, Params, Phase, SetupErr
 pub use friction::FrictionPressure;
 pub use health::{Divergence, DivergenceReason, HealthLimits, StepStats};
 pub use open::{InflowVelocity, OpenBoundary};
-pub use probes::Probe;
+pub use outflow::OpenSides;
+pub use probes::{Probe, connected_front};
 pub use silt_particles::Particles;
 pub use silt_pressure::PressureGradient;
 pub use step::{RestoreError, Simulation, SimulationState, StepReport};

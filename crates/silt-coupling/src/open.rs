@@ -13,6 +13,7 @@
 //! All changes happen at the start of a step.
 
 use crate::config::{BodyState, Phase, SetupError};
+use crate::outflow::{OpenSides, lost};
 use serde::{Deserialize, Serialize};
 use silt_geometry::{Motion, Section, buffer_depth};
 use silt_math::{Real, Vec2};
@@ -121,9 +122,15 @@ pub(crate) struct OpenBoundaries {
     crossings: Vec<u64>,
     /// Largest speed of any inlet [m/s] (0 without).
     max_inflow_speed: Real,
-    /// `work` and `crossings` at the start of the step, restored if the step fails.
+    /// `work`, `crossings` and `lost` at the start of the step, restored if the step fails.
     work_before: Real,
     crossings_before: Vec<u64>,
+    lost_before: u64,
+    /// The domain box and which of its sides no wall closes (see [`OpenSides`]).
+    domain: (Vec2, Vec2),
+    sides: OpenSides,
+    /// Fluid particles that left through an open side of the domain so far.
+    lost: u64,
     scratch: OpenScratch,
 }
 
@@ -268,21 +275,41 @@ impl OpenBoundaries {
     }
 
     /// Puts saved counts back (a restart); `crossings` must have one entry per boundary.
-    pub fn restore(&mut self, work: Real, crossings: Vec<u64>) {
+    pub fn restore(&mut self, work: Real, crossings: Vec<u64>, lost: u64) {
         self.work = work;
         self.crossings = crossings;
+        self.lost = lost;
+    }
+
+    /// Sets the domain box and its open sides: fluid past an open side is removed at the start
+    /// of the next step and counted in [`lost`](Self::lost).
+    pub fn set_domain(&mut self, domain: (Vec2, Vec2), sides: OpenSides) {
+        self.domain = domain;
+        self.sides = sides;
+    }
+
+    /// The domain's open sides.
+    pub fn sides(&self) -> OpenSides {
+        self.sides
+    }
+
+    /// Fluid particles that left through an open side of the domain so far.
+    pub fn lost(&self) -> u64 {
+        self.lost
     }
 
     /// Remembers the counts at the start of a step, for [`rollback`](Self::rollback).
     pub fn begin_step(&mut self) {
         self.work_before = self.work;
         self.crossings_before.clone_from(&self.crossings);
+        self.lost_before = self.lost;
     }
 
     /// Puts the counts back to the start of the step (the step failed).
     pub fn rollback(&mut self) {
         self.work = self.work_before;
         self.crossings.clone_from(&self.crossings_before);
+        self.lost = self.lost_before;
     }
 
     /// The open boundary whose buffer body `b` is, if any.
@@ -302,10 +329,12 @@ impl OpenBoundaries {
     /// of the outlet's body, moving on at its column's speed, the mean normal speed of the fluid
     /// approaching the column) and is deleted past the buffer's end; fluid
     /// in a sink is deleted; each inlet column is refilled to the buffer's depth on its lattice.
+    /// Fluid past an open side of the domain is deleted and counted in `lost`, taking its
+    /// potential energy out of the budget as at a sink.
     /// `gravity` is the full (unramped) gravity of the energy budget. Returns true when particles
     /// were added or deleted.
     pub fn apply(&mut self, particles: &mut Particles, phases: &[Phase], reference: &Reference, gravity: Vec2) -> bool {
-        if self.boundaries.is_empty() {
+        if self.boundaries.is_empty() && !self.sides.any() {
             return false;
         }
         let l0 = reference.particle_spacing;
@@ -345,7 +374,12 @@ impl OpenBoundaries {
         for i in 0..n {
             let x = p.position[i];
             let b = p.body[i];
-            if p.kind[i] == Kind::Fluid {
+            if lost(p, i, &self.sides, self.domain) {
+                self.work -= potential(p.density[i], x);
+                self.lost += 1;
+                scratch.remove[i] = true;
+                removed = true;
+            } else if p.kind[i] == Kind::Fluid {
                 for (k, (boundary, body)) in self.boundaries.iter().enumerate() {
                     match boundary {
                         OpenBoundary::Outlet { section, .. } => {

@@ -129,8 +129,10 @@ impl Probe {
     }
 }
 
-/// The last of sorted abscissae `xs` before the first gap wider than `gap` (−∞ when empty).
-fn connected_front(xs: &[Real], gap: Real) -> Real {
+/// The last of sorted abscissae `xs` before the first gap wider than `gap` (−∞ when empty): the
+/// leading edge of the water connected along a floor, from the abscissae of the particles near
+/// it (what [`Probe::ConnectedFront`] reads; the peer benchmark reads other codes' fronts with it).
+pub fn connected_front(xs: &[Real], gap: Real) -> Real {
     let Some(&first) = xs.first() else { return Real::NEG_INFINITY };
     let mut front = first;
     for &x in &xs[1..] {

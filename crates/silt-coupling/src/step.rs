@@ -7,6 +7,7 @@ mod stages;
 use crate::config::{BodyState, Params, Phase, SetupError};
 use crate::health::{Divergence, StepStats};
 use crate::open::{OpenBoundaries, OpenBoundary};
+use crate::outflow::OpenSides;
 use crate::viscous::ViscousSolver;
 use serde::Serialize;
 use silt_math::{Real, Vec2};
@@ -90,6 +91,8 @@ pub struct SimulationState {
     /// Particles that crossed each open boundary so far (entered at an inlet, left at an outlet
     /// or a sink), in the order of the open boundaries.
     pub open_crossings: Vec<u64>,
+    /// Fluid particles that left through the open sides of the domain so far.
+    pub fluid_lost: u64,
 }
 
 /// A state that does not fit the simulation it is restored into.
@@ -209,6 +212,7 @@ impl Simulation {
             max_kinematic_viscosity: 0.0,
             periodic_work: 0.0,
         };
+        sim.find_open_sides();
         sim.settle_initial_state();
         let g = sim.params.gravity.norm();
         let mass: Real = (0..sim.particles.len())
@@ -229,12 +233,23 @@ impl Simulation {
         self.last_report = StepReport { dt: 0.0, time: 0.0, stats, ..StepReport::default() };
     }
 
+    /// Which sides of the domain no wall (or open-boundary buffer) closes: fluid leaving through
+    /// them is removed and counted instead of stopping the run (see [`OpenSides`]).
+    fn find_open_sides(&mut self) {
+        let l0 = self.params.reference.particle_spacing;
+        // The wall layer lies within half a spacing (a diagonal: l0/√2) of the surface it lines.
+        let sides = OpenSides::find(&self.particles, self.params.domain, l0, 1.5 * l0, self.params.periodic_x);
+        self.open.set_domain(self.params.domain, sides);
+    }
+
     /// Adds open boundaries (inlets, outlets, sinks) to a new simulation: each inlet and outlet
     /// gets a body for its buffer particles, and every inlet's buffer is filled on a lattice
     /// aligned with its section. Fluid particles already inside a buffer are removed.
     pub fn with_open_boundaries(mut self, open: Vec<OpenBoundary>) -> Result<Self, SetupError> {
         self.open =
             OpenBoundaries::new(open, &mut self.particles, &mut self.bodies, &self.phases, &self.params.reference)?;
+        // A section with its buffer closes its side of the domain as a wall does.
+        self.find_open_sides();
         self.settle_initial_state();
         Ok(self)
     }
@@ -254,6 +269,7 @@ impl Simulation {
             periodic_work: self.periodic_work,
             open_work: self.open.work(),
             open_crossings: self.open.crossings().to_vec(),
+            fluid_lost: self.open.lost(),
         }
     }
 
@@ -302,7 +318,7 @@ impl Simulation {
         self.energy_floor = state.energy_floor;
         self.max_kinematic_viscosity = state.max_kinematic_viscosity;
         self.periodic_work = state.periodic_work;
-        self.open.restore(state.open_work, state.open_crossings);
+        self.open.restore(state.open_work, state.open_crossings, state.fluid_lost);
         // The same list as before the save: built from the same positions in the same order.
         self.search.build(&state.built_at, &mut self.list);
         self.scratch.built_at = state.built_at;
@@ -365,6 +381,17 @@ impl Simulation {
     /// an outlet or a sink. Times `l0²` this is the volume per unit depth [m²].
     pub fn open_crossings(&self) -> &[u64] {
         self.open.crossings()
+    }
+
+    /// Fluid particles that left through the open sides of the domain so far (removed at the
+    /// start of the step after they crossed).
+    pub fn fluid_lost(&self) -> u64 {
+        self.open.lost()
+    }
+
+    /// The sides of the domain no wall closes.
+    pub fn open_sides(&self) -> OpenSides {
+        self.open.sides()
     }
 
     /// Approximate heap bytes held by the simulation (state, last good copy, neighbour structures

@@ -10,7 +10,7 @@
 mod ppe;
 mod wc;
 
-pub use ppe::{Assembly, LinearSolver, PpeParams, SemiImplicit, Source, System};
+pub use ppe::{Assembly, ConsistentIteration, LinearSolver, PpeParams, SemiImplicit, Source, System};
 pub use wc::{DERIVED_MACH, SoundSpeed, WallPressure, WcParams, WeaklyCompressible};
 
 use serde::{Deserialize, Serialize};

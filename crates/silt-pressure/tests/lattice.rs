@@ -4,8 +4,8 @@ use silt_math::{Real, Vec2, vec2};
 use silt_operators::{Kernel, KernelWeight, Reference, Stencil, Weight, number_density};
 use silt_particles::{Kind, NeighbourList, NeighbourSearch};
 use silt_pressure::{
-    LinearSolver, PpeParams, PressureInput, PressureSolver, SemiImplicit, SoundSpeed, System, WcParams,
-    WeaklyCompressible,
+    ConsistentIteration, LinearSolver, PpeParams, PressureInput, PressureSolver, SemiImplicit, SoundSpeed, System,
+    WcParams, WeaklyCompressible,
 };
 
 const L0: Real = 0.01;
@@ -205,35 +205,52 @@ fn the_consistent_system_gives_pressure_rising_with_depth_and_meets_its_toleranc
     let density = vec![1000.0; n.len()];
     let dt = 1e-3;
     let input = input(&s, &n, &velocity, &density, dt);
-    let tolerance = 1e-5;
-    let params = PpeParams {
-        system: System::Consistent { density_tolerance: tolerance, max_iterations: 5000 },
-        ..PpeParams::default()
-    };
-    let mut ppe = SemiImplicit::new(params);
-    let mut p = vec![0.0; n.len()];
-    let report = ppe.solve(&input, &mut p).unwrap();
-    assert!(report.relative_residual < tolerance, "{report:?}");
-    assert!(p.iter().all(|&v| v >= 0.0));
-    // Mean pressure of the fluid rows, away from the free side columns.
-    let x_lo = 6.0 * L0;
-    let x_hi = (nx - 3) as Real * L0;
-    let row_mean = |y: Real| {
-        let v: Vec<Real> = (0..n.len())
-            .filter(|&k| s.kind[k] == Kind::Fluid && (s.positions[k].y - y).abs() < 1e-9)
-            .filter(|&k| s.positions[k].x > x_lo && s.positions[k].x < x_hi)
-            .map(|k| p[k])
-            .collect();
-        v.iter().sum::<Real>() / v.len() as Real
-    };
-    let rows: Vec<Real> = (3..ny + 3).map(|j| row_mean(j as Real * L0)).collect();
-    assert!(rows[0] > 0.0, "the bottom row carries pressure: {rows:?}");
-    // The (p_i + p_j) form cannot see a pressure that alternates row by row (it exerts no net
-    // force), so rows alternate by up to a third; means over pairs of rows must fall with height.
-    let pairs: Vec<Real> = rows.chunks(2).map(|c| c.iter().sum::<Real>() / c.len() as Real).collect();
-    for w in pairs.windows(2) {
-        assert!(w[0] > w[1], "pressure must fall towards the surface: pairs {pairs:?}, rows {rows:?}");
+    let mut solutions = Vec::new();
+    // Each method at the usual tolerance, then the conjugate gradient far past it (the converged
+    // solution both approach).
+    let (jacobi, cg) = (ConsistentIteration::Jacobi, ConsistentIteration::ConjugateGradient);
+    for (iteration, tolerance) in [(jacobi, 1e-5), (cg, 1e-5), (cg, 1e-9)] {
+        let params = PpeParams {
+            system: System::Consistent { density_tolerance: tolerance, max_iterations: 50000, iteration },
+            ..PpeParams::default()
+        };
+        let mut ppe = SemiImplicit::new(params);
+        let mut p = vec![0.0; n.len()];
+        let report = ppe.solve(&input, &mut p).unwrap();
+        assert!(report.relative_residual < tolerance, "{iteration:?}: {report:?}");
+        assert!(p.iter().all(|&v| v >= 0.0), "{iteration:?}");
+        // Mean pressure of the fluid rows, away from the free side columns.
+        let x_lo = 6.0 * L0;
+        let x_hi = (nx - 3) as Real * L0;
+        let row_mean = |y: Real| {
+            let v: Vec<Real> = (0..n.len())
+                .filter(|&k| s.kind[k] == Kind::Fluid && (s.positions[k].y - y).abs() < 1e-9)
+                .filter(|&k| s.positions[k].x > x_lo && s.positions[k].x < x_hi)
+                .map(|k| p[k])
+                .collect();
+            v.iter().sum::<Real>() / v.len() as Real
+        };
+        let rows: Vec<Real> = (3..ny + 3).map(|j| row_mean(j as Real * L0)).collect();
+        assert!(rows[0] > 0.0, "{iteration:?}: the bottom row carries pressure: {rows:?}");
+        // The (p_i + p_j) form cannot see a pressure that alternates row by row (it exerts no
+        // net force), so rows alternate by up to a third; means over pairs of rows must fall
+        // with height.
+        let pairs: Vec<Real> = rows.chunks(2).map(|c| c.iter().sum::<Real>() / c.len() as Real).collect();
+        for w in pairs.windows(2) {
+            assert!(
+                w[0] > w[1],
+                "{iteration:?}: pressure must fall towards the surface: pairs {pairs:?}, rows {rows:?}"
+            );
+        }
+        solutions.push((report.iterations, pairs));
     }
+    // At the same tolerance the conjugate gradient is the closer to the converged solution
+    // (measured: bottom pair 1543 and Jacobi's 1492 against 1535 Pa, 0.6 % and 2.8 % off) and
+    // takes fewer products with the matrix (36) than Jacobi takes sweeps (133).
+    let ((jacobi_products, jacobi), (cg_products, cg), (_, converged)) = (&solutions[0], &solutions[1], &solutions[2]);
+    let off = |v: &[Real]| v.iter().zip(converged).map(|(a, b)| (a - b).abs()).fold(0.0, Real::max) / converged[0];
+    assert!(off(cg) <= 0.01 && off(cg) < off(jacobi), "CG {cg:?}, Jacobi {jacobi:?}, converged {converged:?}");
+    assert!(cg_products < jacobi_products, "CG {cg_products} products, Jacobi {jacobi_products} sweeps");
 }
 
 #[test]

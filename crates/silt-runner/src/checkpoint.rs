@@ -26,7 +26,7 @@ const MAGIC: &[u8; 16] = b"SILT-CHECKPOINT\0";
 // 3: diagnostics.csv gained the shift columns, so a run checkpointed by version 2 cannot go on
 // writing its file. 4: the particles' evolved number density (weakly compressible runs that
 // take their pressure from the continuity equation).
-const VERSION: u32 = 4;
+const VERSION: u32 = 5;
 
 /// A float stored by its bit pattern (JSON text would not give every value back exactly, and
 /// cannot hold infinities).
@@ -123,6 +123,7 @@ struct Meta {
     periodic_work: Bits,
     open_work: Bits,
     open_crossings: Vec<u64>,
+    fluid_lost: u64,
     next_id: u64,
     n_particles: u64,
     runner: RunnerMeta,
@@ -229,6 +230,7 @@ pub fn write(
         periodic_work: state.periodic_work.into(),
         open_work: state.open_work.into(),
         open_crossings: state.open_crossings.clone(),
+        fluid_lost: state.fluid_lost,
         next_id: p.next_id(),
         n_particles: p.len() as u64,
         runner: RunnerMeta {
@@ -385,6 +387,7 @@ fn decode(bytes: &[u8]) -> Result<Checkpoint, String> {
         periodic_work: meta.periodic_work.into(),
         open_work: meta.open_work.into(),
         open_crossings: meta.open_crossings,
+        fluid_lost: meta.fluid_lost,
     };
     let runner = RunnerState {
         frames: r.frames.iter().map(|(t, name)| ((*t).into(), name.clone())).collect(),

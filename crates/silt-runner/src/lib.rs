@@ -83,6 +83,9 @@ pub struct RunSummary {
     pub n_particles: usize,
     /// Fluid particles at the end.
     pub n_fluid: usize,
+    /// Fluid particles that left through the open sides of the domain (no wall there) and were
+    /// removed.
+    pub fluid_lost: u64,
     /// Steps taken.
     pub n_steps: u64,
     /// Wall-clock time of the stepping loop, output included [s].
@@ -198,6 +201,7 @@ impl Writer<'_> {
             r.pressure.n_free_surface.to_string(),
             format!("{:.3e}", r.max_shift),
             format!("{:.3e}", r.mean_shift),
+            (sim.fluid_lost() + s.n_leaving as u64).to_string(),
         ];
         self.series.time.push(sim.time);
         self.series.kinetic_energy.push(s.kinetic_energy);
@@ -214,7 +218,7 @@ impl Writer<'_> {
 }
 
 /// Column names of `diagnostics.csv` before the probe columns.
-pub const DIAGNOSTICS_COLUMNS: [&str; 13] = [
+pub const DIAGNOSTICS_COLUMNS: [&str; 14] = [
     "time_s",
     "dt_s",
     "n_particles",
@@ -228,6 +232,7 @@ pub const DIAGNOSTICS_COLUMNS: [&str; 13] = [
     "n_free_surface",
     "max_shift_m",
     "mean_shift_m",
+    "fluid_lost",
 ];
 
 /// Runs `sim` (built from `scene`) to the scene's end time, writing output to `options.out_dir`.
@@ -393,6 +398,7 @@ fn run_in_pool(
             CheckpointError::Invalid { path, reason } => OutputError { path, source: std::io::Error::other(reason) },
         })
     };
+    let mut warned_of_loss = sim.fluid_lost() > 0;
     // Steps stop within a small fraction of a step of the end time.
     while sim.time < end_time * (1.0 - 1e-12) && options.max_steps.is_none_or(|m| sim.step < m) {
         let time_before = sim.time;
@@ -400,7 +406,18 @@ fn run_in_pool(
             Ok(report) => {
                 progress.dt_sum += report.dt;
                 progress.dt_min = progress.dt_min.min(report.dt);
+                let leaving = report.stats.n_leaving;
                 progress.particle_steps += sim.particles.len() as f64;
+                if !warned_of_loss && leaving > 0 {
+                    warned_of_loss = true;
+                    // Shown under --quiet too (a hidden bar drops its own lines).
+                    bar.suspend(|| eprintln!(
+                        "warning: at t = {:.4} s fluid leaves through the open {} of the domain; it is removed and counted (fluid_lost in diagnostics.csv and summary.json), and the run stops past health.max_lost_fraction ({} %)",
+                        sim.time,
+                        sim.open_sides().describe(),
+                        100.0 * scene.health.max_lost_fraction
+                    ));
+                }
             }
             Err(d) => {
                 diagnosis = Some(d);
@@ -473,6 +490,7 @@ fn run_in_pool(
         pressure_method: sim.pressure_method(),
         n_particles: sim.particles.len(),
         n_fluid: sim.particles.count(silt_particles::Kind::Fluid),
+        fluid_lost: sim.fluid_lost(),
         n_steps: sim.step,
         wall_seconds,
         end_time,

@@ -953,6 +953,15 @@ impl Scene {
             ));
         }
         positive("health.max_energy_factor", self.health.max_energy_factor, "", out);
+        if !(0.0..=1.0).contains(&self.health.max_lost_fraction) {
+            out.push(Invalid::new(
+                "health.max_lost_fraction",
+                format!(
+                    "must lie in [0, 1], a share of the fluid (got {}); 0 stops at the first particle to leave",
+                    self.health.max_lost_fraction
+                ),
+            ));
+        }
         if !(self.numerics.neighbour_skin >= 0.0 && self.numerics.neighbour_skin <= 2.0) {
             out.push(Invalid::new(
                 "numerics.neighbour_skin",

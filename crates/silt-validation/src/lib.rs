@@ -98,31 +98,50 @@ pub struct Accuracy {
 fn read_peers(root: &Path, accuracy: &Accuracy, notes: &mut Vec<String>) -> Vec<report::PeerPoint> {
     let Some(file) = &accuracy.peers else { return Vec::new() };
     let path = root.join(file);
-    let read = || -> Result<Vec<report::PeerPoint>, String> {
+    let read = || -> Result<(Vec<report::PeerPoint>, Vec<String>), String> {
         let mut reader = csv::Reader::from_path(&path).map_err(|e| e.to_string())?;
         let headers = reader.headers().map_err(|e| e.to_string())?.clone();
         let column = |name: &str| headers.iter().position(|h| h == name).ok_or(format!("no column {name}"));
         let (solver, scheme, spacing) = (column("solver")?, column("scheme")?, column("spacing_m")?);
         let (cost, threads, error) = (column("wall_s_per_sim_s")?, column("threads")?, column(&accuracy.metric)?);
+        // Measured by `cargo xtask bench --peers`: each row says when and on what.
+        let (date, machine) = (column("date").ok(), column("machine").ok());
+        let mut machines = Vec::new();
         let mut points = Vec::new();
         for row in reader.records() {
             let row = row.map_err(|e| e.to_string())?;
             let number = |k: usize| row.get(k).and_then(|v| v.trim().parse::<f64>().ok());
             let (Some(c), Some(e)) = (number(cost), number(error)) else { continue };
             let solver = row.get(solver).unwrap_or("").split(" (").next().unwrap_or("").to_string();
+            let when = date.and_then(|k| row.get(k)).map_or(String::new(), |d| format!(", {d}"));
+            if let Some(m) = machine.and_then(|k| row.get(k)).filter(|m| !machines.contains(&m.to_string())) {
+                machines.push(m.to_string());
+            }
             points.push(report::PeerPoint {
-                label: format!("{solver} {} l0 {}", row.get(scheme).unwrap_or(""), row.get(spacing).unwrap_or("")),
+                label: format!(
+                    "{solver} {} l0 {}{when}",
+                    row.get(scheme).unwrap_or(""),
+                    row.get(spacing).unwrap_or("")
+                ),
                 wall_seconds_per_simulated_second: c,
                 error: e,
                 threads: number(threads).map_or(1, |t| t as usize),
             });
         }
-        Ok(points)
+        Ok((points, machines))
     };
-    read().unwrap_or_else(|e| {
-        notes.push(format!("peer data missing ({}: {e})", path.display()));
-        Vec::new()
-    })
+    match read() {
+        Ok((points, machines)) => {
+            if !machines.is_empty() {
+                notes.push(format!("peers measured on {} ({})", machines.join("; "), file.display()));
+            }
+            points
+        }
+        Err(e) => {
+            notes.push(format!("peer data missing ({}: {e})", path.display()));
+            Vec::new()
+        }
+    }
 }
 
 /// Spacings of a refinement study.
@@ -249,7 +268,7 @@ pub struct ValidateOptions {
     /// Show progress bars.
     pub progress: bool,
     /// Particle spacing [m] instead of the scene's or the quick one (refinement studies, the
-    /// end-to-end benchmark).
+    /// benchmarks): one run at that spacing, with no refinement study of its own.
     pub particle_spacing: Option<f64>,
     /// Rewrite the regression goldens (`validation/<case>/golden_<method>.csv`) from this run
     /// instead of comparing with them; only under `quick`.

@@ -6,6 +6,7 @@ use super::{MIN_ROWS, Simulation};
 use crate::config::{Params, Phase, SetupError, ShiftingSettings};
 use crate::friction::{FrictionPressure, FrictionScratch, friction_pressure};
 use crate::health::{Divergence, DivergenceReason, StepStats};
+use crate::outflow::Bounds;
 use crate::viscous::{ImplicitViscosity, ViscousSolver, ViscousSystem};
 use rayon::prelude::*;
 use silt_geometry::Motion;
@@ -501,6 +502,25 @@ impl Simulation {
         }
         let released = self.initial_mechanical_energy - stats.potential_energy + self.periodic_work + self.open.work();
         stats.check(&self.particles, &self.params.health, released, self.energy_floor, self.step - 1, t)?;
+        // Fluid past an open side is removed at the start of the next step: count it now.
+        let sides = self.open.sides();
+        let lost = self.open.lost() + stats.n_leaving as u64;
+        let share = lost as Real / (stats.n_fluid as Real).max(1.0);
+        if lost > 0 && share > self.params.health.max_lost_fraction {
+            return Err(Divergence {
+                step: self.step - 1,
+                time: t,
+                reason: DivergenceReason::FluidLost,
+                particle: None,
+                position: None,
+                detail: format!(
+                    "{lost} fluid particles ({:.2} % of the fluid) have left through the open {} of the domain (limit {} %): raise the walls or the domain there, or set health.max_lost_fraction",
+                    100.0 * share,
+                    sides.describe(),
+                    100.0 * self.params.health.max_lost_fraction
+                ),
+            });
+        }
         Ok(stats)
     }
 
@@ -623,8 +643,7 @@ impl Simulation {
         let volume = self.particle_volume();
         // A fluid particle may press up to half a spacing past the wall surface (onto the wall
         // layer) during an impact; past that it has gone through the wall.
-        let margin = Vec2::repeat(0.5 * self.params.reference.particle_spacing);
-        let (lo, hi) = self.params.domain;
+        let margin = 0.5 * self.params.reference.particle_spacing;
         // Along a periodic x, gravity's work is accumulated instead (`periodic_work`).
         let gravity = if self.params.periodic_x { Vec2::new(0.0, gravity.y) } else { gravity };
         StepStats::gather(
@@ -632,7 +651,7 @@ impl Simulation {
             volume,
             self.params.reference.n0,
             gravity,
-            (lo - margin, hi + margin),
+            Bounds { domain: self.params.domain, margin, sides: self.open.sides() },
             &mut self.scratch.partials,
         )
     }

@@ -57,6 +57,33 @@ fn front_speed_metrics(front_time: &[f64], front: &[f64], table: &Table, values:
     values.insert("front_time_offset".to_string(), (z_middle - start) / speed - middle);
 }
 
+impl DamBreak {
+    /// Scores a front series of any solver, times `time` [s] and front abscissae `front_x` [m]
+    /// (the leading edge of the water on the floor), as this check scores Silt's:
+    /// `front_mean_rel_error`, `front_mean_signed_error`, `front_speed_rel_error`,
+    /// `front_speed_signed_error` and `front_time_offset` against the table in `case_dir`.
+    /// `cargo xtask bench --peers` scores the peers' runs with it.
+    pub fn score_front(
+        &self,
+        case_dir: &Path,
+        gravity: f64,
+        time: &[f64],
+        front_x: &[f64],
+    ) -> Result<BTreeMap<String, f64>, ValidationError> {
+        let table = metrics::read_table(&case_dir.join(&self.front_table))
+            .map_err(|message| ValidationError::File { path: case_dir.join(&self.front_table), message })?;
+        let a = self.column_width;
+        let front: Vec<f64> = front_x.iter().map(|x| (x - self.back_wall_x) / a).collect();
+        let front_time: Vec<f64> = time.iter().map(|t| t * (2.0 * gravity / a).sqrt()).collect();
+        let mut values = BTreeMap::new();
+        let f = metrics::relative_errors(&front_time, &front, &table, self.max_front_time);
+        values.insert("front_mean_rel_error".to_string(), f.mean_abs);
+        values.insert("front_mean_signed_error".to_string(), f.mean_signed);
+        front_speed_metrics(&front_time, &front, &table, &mut values);
+        Ok(values)
+    }
+}
+
 impl CheckKind for DamBreak {
     fn references(&self, _root: &Path, case_dir: &Path) -> Result<Vec<Table>, String> {
         let front = metrics::read_table(&case_dir.join(&self.front_table));

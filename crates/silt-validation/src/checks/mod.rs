@@ -100,8 +100,12 @@ impl CaseRun<'_> {
         self.scene.gravity.1.hypot(self.scene.gravity.0)
     }
 
-    /// The extra spacings [m] of the case's refinement study.
+    /// The extra spacings [m] of the case's refinement study: none for a run at a spacing asked
+    /// for (`ValidateOptions::particle_spacing`), which is one run, not a study.
     pub fn refinement_spacings(&self) -> &[f64] {
+        if self.options.particle_spacing.is_some() {
+            return &[];
+        }
         self.spec.refinement_spacings(self.options.quick)
     }
 

@@ -61,7 +61,8 @@ pub enum System {
 /// How the consistent system is solved with p ≥ 0.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum ConsistentIteration {
-    /// Relaxed Jacobi (ω = 0.5) with p ≥ 0 enforced in every sweep (IISPH's scheme).
+    /// Relaxed Jacobi (ω = 0.5) with p ≥ 0 enforced in every sweep (IISPH's scheme). The
+    /// default.
     #[default]
     Jacobi,
     /// Conjugate gradient with a Jacobi preconditioner on the rows that carry pressure (the
@@ -69,7 +70,11 @@ pub enum ConsistentIteration {
     /// clamped, the set updated and the gradient restarted until the density error is below the
     /// tolerance. Its iteration count grows more slowly with resolution than Jacobi's sweeps: on
     /// the dam break at l0 0.02 m, 0.6 s, 19.5 products with the matrix per step against 30.9
-    /// sweeps, 20 % less time.
+    /// sweeps, 20 % less time. Not the default: it converges what Jacobi's sweeps leave, and
+    /// that is what damped the density-invariance source's step-to-step pressure noise (quick
+    /// validation: hydrostatic bottom-pressure noise 15 % of ρgH against 0.13 %) and the
+    /// near-constant pressure mode of a closed channel (Bingham Poiseuille velocity error 6.6 %
+    /// against 1.6 %), while the dam-break front speed improves (0.13 % against 2.0 %).
     ConjugateGradient,
 }
 

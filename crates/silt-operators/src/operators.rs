@@ -110,12 +110,28 @@ pub fn gradient_conservative<W: Weight>(
     artificial: Option<ArtificialViscosity<'_>>,
     out: &mut [Vec2],
 ) {
+    gradient_conservative_rows(stencil, field, source, artificial, None, out);
+}
+
+/// [`gradient_conservative`] on the rows in `wanted` only (all when `None`), zero elsewhere: the
+/// time step needs the pressure gradient of fluid particles, not of the walls' layers.
+pub fn gradient_conservative_rows<W: Weight>(
+    stencil: &Stencil<'_, W>,
+    field: &[Real],
+    source: &[bool],
+    artificial: Option<ArtificialViscosity<'_>>,
+    wanted: Option<&[bool]>,
+    out: &mut [Vec2],
+) {
     let scale = DIM_REAL / stencil.reference.s0;
     let r_e = stencil.weight.influence_radius();
     let l0 = stencil.reference.particle_spacing;
     let eps = 0.01 * l0 * l0;
     rows(out, |i| {
         let mut g = Vec2::zeros();
+        if wanted.is_some_and(|w| !w[i]) {
+            return g;
+        }
         for &j in stencil.neighbours.of(i) {
             let j = j as usize;
             if !source[j] {
@@ -198,8 +214,8 @@ pub fn laplacian<W: Weight>(stencil: &Stencil<'_, W>, field: &[Real], out: &mut 
 ///
 /// A pair with a particle outside `fluid` (a wall or dummy particle) takes the fluid particle's
 /// own viscosity, so that a no-slip wall carries the stress of whatever material touches it
-/// (water, sediment or an eddy viscosity). Rows outside `fluid` are computed the same way but
-/// unused by the time step.
+/// (water, sediment or an eddy viscosity). Rows outside `fluid` are zero: the time step uses the
+/// viscous force of fluid particles only.
 pub fn viscous_term<W: Weight>(
     stencil: &Stencil<'_, W>,
     viscosity: &[Real],
@@ -211,6 +227,9 @@ pub fn viscous_term<W: Weight>(
     rows(out, |i| {
         let (mu_i, u_i) = (viscosity[i], velocity[i]);
         let mut sum = Vec2::zeros();
+        if !fluid[i] {
+            return sum;
+        }
         stencil.for_each_pair(i, |j, _, _, w| {
             if !fluid[j] {
                 // Harmonic mean of μ_i with itself, halved as below.

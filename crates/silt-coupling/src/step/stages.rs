@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use silt_geometry::Motion;
 use silt_math::{Real, Sym2, Vec2};
 use silt_operators::{
-    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, Weight, continuity_rate, gradient_conservative,
+    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, Weight, continuity_rate, gradient_conservative_rows,
     gradient_min, no_slip_velocity, number_density, strain_rate_corrected, viscous_term,
 };
 use silt_particles::{Kind, Particles};
@@ -539,7 +539,9 @@ impl Simulation {
                     density: &p.density,
                     fluid: &self.scratch.fluid,
                 });
-                gradient_conservative(&stencil, &p.pressure, &self.scratch.source, artificial, out)
+                // Only the fluid's gradient is used (predict and correct move fluid only).
+                let fluid = Some(self.scratch.fluid.as_slice());
+                gradient_conservative_rows(&stencil, &p.pressure, &self.scratch.source, artificial, fluid, out)
             }
         }
     }

@@ -99,23 +99,46 @@ pub struct Particles {
     scratch: Scratch,
 }
 
-/// Reused buffers for [`Particles::permute`], so that reordering does not allocate in steady state.
+/// Reused buffers for [`Particles::permute`], so that reordering does not allocate in steady
+/// state: the columns are permuted in place, so one flag per particle is all it needs.
 #[derive(Clone, Debug, Default)]
 struct Scratch {
-    reals: Vec<Real>,
-    vectors: Vec<Vec2>,
-    ids: Vec<ParticleId>,
-    kinds: Vec<Kind>,
-    phases: Vec<PhaseId>,
-    bodies: Vec<BodyId>,
-    bytes: Vec<u8>,
+    /// Which slots a cycle of the permutation has already filled.
+    done: Vec<bool>,
+    /// The kept indices of a [`Particles::retain`].
     order: Vec<u32>,
 }
 
-fn gather<T: Copy>(column: &mut Vec<T>, scratch: &mut Vec<T>, order: &[u32]) {
-    scratch.clear();
-    scratch.extend(order.iter().map(|&k| column[k as usize]));
-    std::mem::swap(column, scratch);
+/// `column[k] = old column[order[k]]` for every `k`, in place, where `order` is either strictly
+/// increasing (a subset kept in order: a forward compaction) or a permutation of every index
+/// (followed cycle by cycle, `done` marking the slots filled).
+fn gather<T: Copy>(column: &mut Vec<T>, done: &mut Vec<bool>, order: &[u32], increasing: bool) {
+    if increasing {
+        for (k, &from) in order.iter().enumerate() {
+            column[k] = column[from as usize];
+        }
+        column.truncate(order.len());
+        return;
+    }
+    done.clear();
+    done.resize(order.len(), false);
+    for start in 0..order.len() {
+        if done[start] {
+            continue;
+        }
+        let first = column[start];
+        let mut k = start;
+        loop {
+            done[k] = true;
+            let from = order[k] as usize;
+            if from == start {
+                column[k] = first;
+                break;
+            }
+            column[k] = column[from];
+            k = from;
+        }
+    }
 }
 
 impl Particles {
@@ -169,23 +192,36 @@ impl Particles {
     }
 
     /// Reorders (and possibly shrinks) the store: new particle `k` is old particle `order[k]`.
+    /// `order` is either strictly increasing (particles removed, the rest kept in order) or a
+    /// permutation of every index (a reordering); the columns are permuted in place.
     ///
     /// # Panics
-    /// If an entry of `order` is out of range (a programming error, not an input error).
+    /// If `order` is neither (an entry out of range, repeated, or a reordering that also drops
+    /// particles): a programming error, not an input error.
     pub fn permute(&mut self, order: &[u32]) {
-        let s = &mut self.scratch;
-        gather(&mut self.id, &mut s.ids, order);
-        gather(&mut self.kind, &mut s.kinds, order);
-        gather(&mut self.phase, &mut s.phases, order);
-        gather(&mut self.body, &mut s.bodies, order);
-        gather(&mut self.position, &mut s.vectors, order);
-        gather(&mut self.velocity, &mut s.vectors, order);
-        gather(&mut self.pressure, &mut s.reals, order);
-        gather(&mut self.density, &mut s.reals, order);
-        gather(&mut self.viscosity, &mut s.reals, order);
-        gather(&mut self.number_density, &mut s.reals, order);
-        gather(&mut self.evolved_number_density, &mut s.reals, order);
-        gather(&mut self.tracer, &mut s.bytes, order);
+        let n = self.len();
+        let increasing = order.windows(2).all(|w| w[0] < w[1]) && order.last().is_none_or(|&k| (k as usize) < n);
+        if !increasing {
+            let done = &mut self.scratch.done;
+            done.clear();
+            done.resize(n, false);
+            let full = order.len() == n
+                && order.iter().all(|&k| (k as usize) < n && !std::mem::replace(&mut done[k as usize], true));
+            assert!(full, "permute: the order is neither increasing nor a permutation of all {n} particles");
+        }
+        let done = &mut self.scratch.done;
+        gather(&mut self.id, done, order, increasing);
+        gather(&mut self.kind, done, order, increasing);
+        gather(&mut self.phase, done, order, increasing);
+        gather(&mut self.body, done, order, increasing);
+        gather(&mut self.position, done, order, increasing);
+        gather(&mut self.velocity, done, order, increasing);
+        gather(&mut self.pressure, done, order, increasing);
+        gather(&mut self.density, done, order, increasing);
+        gather(&mut self.viscosity, done, order, increasing);
+        gather(&mut self.number_density, done, order, increasing);
+        gather(&mut self.evolved_number_density, done, order, increasing);
+        gather(&mut self.tracer, done, order, increasing);
     }
 
     /// Copies `other` into `self`, reusing `self`'s allocations (for keeping a last good state).
@@ -260,9 +296,8 @@ impl Particles {
                 + self.number_density.capacity()
                 + self.evolved_number_density.capacity())
                 * size_of::<Real>()
-            + self.scratch.reals.capacity() * size_of::<Real>()
-            + self.scratch.vectors.capacity() * size_of::<Vec2>()
-            + self.scratch.ids.capacity() * size_of::<ParticleId>()
+            + self.scratch.done.capacity()
+            + self.scratch.order.capacity() * size_of::<u32>()
     }
 }
 
@@ -306,5 +341,20 @@ mod tests {
         let id = p.push(fluid_at(9.0));
         assert_eq!(id, ParticleId(5));
         assert_eq!(p.len(), 4);
+        // A long cycle and fixed points, in place.
+        p.permute(&[1, 2, 3, 0]);
+        assert_eq!(p.id.iter().map(|i| i.0).collect::<Vec<_>>(), vec![0, 1, 5, 4]);
+        p.permute(&[0, 1, 2, 3]);
+        assert_eq!(p.id.iter().map(|i| i.0).collect::<Vec<_>>(), vec![0, 1, 5, 4]);
+    }
+
+    #[test]
+    #[should_panic(expected = "neither increasing nor a permutation")]
+    fn a_reordering_that_drops_particles_is_refused() {
+        let mut p = Particles::new();
+        for k in 0..3 {
+            p.push(fluid_at(k as Real));
+        }
+        p.permute(&[2, 0]);
     }
 }

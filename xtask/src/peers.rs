@@ -124,7 +124,11 @@ fn compare(root: &Path, sim_time: f64, spacings: Vec<f64>, methods: Vec<Method>)
             if let Some(library) = preload {
                 command.env("LD_PRELOAD", library);
             }
-            rows.push(score(run_peer(command)?, spacing)?);
+            // An optional peer: a failed run is reported and left out, not the end of the bench.
+            match run_peer(command).and_then(|output| score(output, spacing)) {
+                Ok(row) => rows.push(row),
+                Err(e) => eprintln!("peers: SPlisHSPlasH at l0 = {spacing} m left out: {e}"),
+            }
         }
         for &method in &methods {
             eprintln!("peers: Silt {method}, l0 = {spacing} m, one thread");

@@ -13,7 +13,7 @@
 //! All changes happen at the start of a step.
 
 use crate::config::{BodyState, Phase, SetupError};
-use crate::outflow::{OpenSides, lost};
+use crate::outflow::{Bounds, OpenSides, lost};
 use serde::{Deserialize, Serialize};
 use silt_geometry::{Motion, Section, buffer_depth};
 use silt_math::{Real, Vec2};
@@ -126,9 +126,9 @@ pub(crate) struct OpenBoundaries {
     work_before: Real,
     crossings_before: Vec<u64>,
     lost_before: u64,
-    /// The domain box and which of its sides no wall closes (see [`OpenSides`]).
-    domain: (Vec2, Vec2),
-    sides: OpenSides,
+    /// The domain box, which of its sides no wall closes (see [`OpenSides`]) and the margin
+    /// past a closed side that is not yet a leak.
+    bounds: Bounds,
     /// Fluid particles that left through an open side of the domain so far.
     lost: u64,
     scratch: OpenScratch,
@@ -281,16 +281,20 @@ impl OpenBoundaries {
         self.lost = lost;
     }
 
-    /// Sets the domain box and its open sides: fluid past an open side is removed at the start
-    /// of the next step and counted in [`lost`](Self::lost).
-    pub fn set_domain(&mut self, domain: (Vec2, Vec2), sides: OpenSides) {
-        self.domain = domain;
-        self.sides = sides;
+    /// Sets the domain box, its open sides and the leak margin: fluid past an open side is
+    /// removed at the start of the next step and counted in [`lost`](Self::lost).
+    pub fn set_bounds(&mut self, bounds: Bounds) {
+        self.bounds = bounds;
+    }
+
+    /// The domain box, its open sides and the leak margin.
+    pub fn bounds(&self) -> Bounds {
+        self.bounds
     }
 
     /// The domain's open sides.
     pub fn sides(&self) -> OpenSides {
-        self.sides
+        self.bounds.sides
     }
 
     /// Fluid particles that left through an open side of the domain so far.
@@ -334,7 +338,7 @@ impl OpenBoundaries {
     /// `gravity` is the full (unramped) gravity of the energy budget. Returns true when particles
     /// were added or deleted.
     pub fn apply(&mut self, particles: &mut Particles, phases: &[Phase], reference: &Reference, gravity: Vec2) -> bool {
-        if self.boundaries.is_empty() && !self.sides.any() {
+        if self.boundaries.is_empty() && !self.bounds.sides.any() {
             return false;
         }
         let l0 = reference.particle_spacing;
@@ -374,7 +378,7 @@ impl OpenBoundaries {
         for i in 0..n {
             let x = p.position[i];
             let b = p.body[i];
-            if lost(p, i, &self.sides, self.domain) {
+            if lost(p, i, &self.bounds) {
                 self.work -= potential(p.density[i], x);
                 self.lost += 1;
                 scratch.remove[i] = true;

@@ -87,7 +87,7 @@ impl OpenSides {
 
 /// The domain box and its open sides, with the margin past a closed side that a particle may
 /// press onto the wall layer before it counts as gone through the wall.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Bounds {
     pub domain: (Vec2, Vec2),
     pub margin: Real,
@@ -102,17 +102,23 @@ impl Bounds {
         self.sides.beyond_closed(x, (self.domain.0 - m, self.domain.1 + m))
     }
 
-    /// Whether `x` is leaving through an open side.
+    /// Whether `x` is leaving through an open side: past one, and past no closed side by more
+    /// than the margin (a particle above an open top while pressed onto the wall layer beside it,
+    /// as the run-up along a wall is, leaves; one through the wall does not).
     #[inline]
     pub fn leaving(&self, x: Vec2) -> bool {
-        self.sides.any() && self.sides.left_through_open(x, self.domain)
+        if !self.sides.any() {
+            return false;
+        }
+        let past_open = OpenSides::beyond(x, self.domain).iter().zip(&self.sides.0).any(|(&b, &open)| b && open);
+        past_open && !self.leaked(x)
     }
 }
 
-/// Whether particle `i` is fluid that left `domain` through an open side.
+/// Whether particle `i` is fluid leaving through an open side of `bounds`.
 #[inline]
-pub(crate) fn lost(particles: &Particles, i: usize, sides: &OpenSides, domain: (Vec2, Vec2)) -> bool {
-    particles.kind[i] == Kind::Fluid && sides.left_through_open(particles.position[i], domain)
+pub(crate) fn lost(particles: &Particles, i: usize, bounds: &Bounds) -> bool {
+    particles.kind[i] == Kind::Fluid && bounds.leaving(particles.position[i])
 }
 
 #[cfg(test)]
@@ -153,6 +159,10 @@ mod tests {
         assert!(sides.beyond_closed(Vec2::new(1.01, 0.5), domain));
         assert!(sides.beyond_closed(Vec2::new(1.01, 1.01), domain));
         assert!(!sides.left_through_open(Vec2::new(0.5, 0.5), domain));
+        // Above the top while pressed onto the right wall's layer (within the margin): leaving.
+        let bounds = Bounds { domain, margin: 0.05, sides };
+        assert!(bounds.leaving(Vec2::new(1.02, 1.01)) && !bounds.leaked(Vec2::new(1.02, 1.01)));
+        assert!(!bounds.leaving(Vec2::new(1.08, 1.01)) && bounds.leaked(Vec2::new(1.08, 1.01)));
         // Periodic in x: neither end is open even without walls.
         let floor_only = {
             let mut q = Particles::new();

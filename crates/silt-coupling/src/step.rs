@@ -7,7 +7,7 @@ mod stages;
 use crate::config::{BodyState, Params, Phase, SetupError};
 use crate::health::{Divergence, StepStats};
 use crate::open::{OpenBoundaries, OpenBoundary};
-use crate::outflow::OpenSides;
+use crate::outflow::{Bounds, OpenSides};
 use crate::viscous::ViscousSolver;
 use serde::Serialize;
 use silt_math::{Real, Vec2};
@@ -239,7 +239,9 @@ impl Simulation {
         let l0 = self.params.reference.particle_spacing;
         // The wall layer lies within half a spacing (a diagonal: l0/√2) of the surface it lines.
         let sides = OpenSides::find(&self.particles, self.params.domain, l0, 1.5 * l0, self.params.periodic_x);
-        self.open.set_domain(self.params.domain, sides);
+        // A fluid particle may press up to half a spacing past the wall surface (onto the wall
+        // layer) during an impact; past that it has gone through the wall.
+        self.open.set_bounds(Bounds { domain: self.params.domain, margin: 0.5 * l0, sides });
     }
 
     /// Adds open boundaries (inlets, outlets, sinks) to a new simulation: each inlet and outlet

@@ -554,9 +554,9 @@ impl MatrixFree {
 
 impl SemiImplicit {
     /// Caches the pairs, sets the right-hand side and warm-starts `pressure` for either
-    /// iteration on the consistent system; returns the factor `κ Δt² / (n0 · active rows)` that
-    /// turns a summed residual into a mean density error.
-    fn set_up_consistent(&mut self, input: &PressureInput<'_>, pressure: &mut [Real]) -> Real {
+    /// iteration on the consistent system; returns the factor `κ Δt² / n0` and the number of
+    /// active rows, which turn a summed residual into a mean density error.
+    fn set_up_consistent(&mut self, input: &PressureInput<'_>, pressure: &mut [Real]) -> (Real, Real) {
         let s = &input.stencil;
         let kappa = DIM_REAL / s.reference.s0;
         let n0 = s.reference.n0;
@@ -578,7 +578,7 @@ impl SemiImplicit {
             *p = if active { WARM_START * p.max(0.0) } else { input.prescribed_at(i).unwrap_or(0.0) };
         }
         let n_active = mf.active.iter().filter(|&&a| a).count().max(1) as Real;
-        kappa * dt * dt / (n0 * n_active)
+        (kappa * dt * dt / n0, n_active)
     }
 
     /// Relaxed Jacobi on the consistent system with p ≥ 0; returns (sweeps, mean density error).
@@ -591,14 +591,14 @@ impl SemiImplicit {
     ) -> (usize, Real) {
         // ω = 0.5 as in IISPH; 0.7 already diverges on the dam break.
         const RELAXATION: Real = 0.5;
-        let to_density = self.set_up_consistent(input, pressure);
+        let (to_density, n_active) = self.set_up_consistent(input, pressure);
         let mf = &mut self.matrix_free;
         let mut sweeps = 0;
         let mut error = Real::INFINITY;
         while sweeps < max_iterations {
             let sum = mf.sweep(input, pressure, RELAXATION);
             sweeps += 1;
-            error = sum * to_density;
+            error = sum * to_density / n_active;
             if error < density_tolerance {
                 break;
             }
@@ -620,7 +620,7 @@ impl SemiImplicit {
         density_tolerance: Real,
         max_iterations: usize,
     ) -> (usize, Real) {
-        let to_density = self.set_up_consistent(input, pressure);
+        let (to_density, n_active) = self.set_up_consistent(input, pressure);
         let n = input.kind.len();
         let mf = &mut self.matrix_free;
         let mut products = 0;
@@ -663,7 +663,7 @@ impl SemiImplicit {
                 });
             mf.active = active;
             let (sum, mut rz) = pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1));
-            error = sum * to_density;
+            error = sum * to_density / n_active;
             if error < density_tolerance {
                 break;
             }
@@ -697,7 +697,8 @@ impl SemiImplicit {
                         *out = (error, rz);
                     });
                 let (sum, rz_next) = pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1));
-                if sum * to_density < density_tolerance {
+                error = sum * to_density / n_active;
+                if error < density_tolerance {
                     break;
                 }
                 let beta = rz_next / rz;

@@ -490,7 +490,8 @@ fn run_in_pool(
         pressure_method: sim.pressure_method(),
         n_particles: sim.particles.len(),
         n_fluid: sim.particles.count(silt_particles::Kind::Fluid),
-        fluid_lost: sim.fluid_lost(),
+        // With those past an open side after the last step (removed at the next one's start).
+        fluid_lost: sim.fluid_lost() + sim.last_report().stats.n_leaving as u64,
         n_steps: sim.step,
         wall_seconds,
         end_time,

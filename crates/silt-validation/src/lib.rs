@@ -110,7 +110,8 @@ fn read_peers(root: &Path, accuracy: &Accuracy, notes: &mut Vec<String>) -> Vec<
         let mut points = Vec::new();
         for row in reader.records() {
             let row = row.map_err(|e| e.to_string())?;
-            let number = |k: usize| row.get(k).and_then(|v| v.trim().parse::<f64>().ok());
+            // A failed measurement (NaN) has no point on the chart.
+            let number = |k: usize| row.get(k).and_then(|v| v.trim().parse::<f64>().ok()).filter(|v| v.is_finite());
             let (Some(c), Some(e)) = (number(cost), number(error)) else { continue };
             let solver = row.get(solver).unwrap_or("").split(" (").next().unwrap_or("").to_string();
             let when = date.and_then(|k| row.get(k)).map_or(String::new(), |d| format!(", {d}"));

@@ -6,7 +6,6 @@ use super::{MIN_ROWS, Simulation};
 use crate::config::{Params, Phase, SetupError, ShiftingSettings};
 use crate::friction::{FrictionPressure, FrictionScratch, friction_pressure};
 use crate::health::{Divergence, DivergenceReason, StepStats};
-use crate::outflow::Bounds;
 use crate::viscous::{ImplicitViscosity, ViscousSolver, ViscousSystem};
 use rayon::prelude::*;
 use silt_geometry::Motion;
@@ -505,7 +504,8 @@ impl Simulation {
         // Fluid past an open side is removed at the start of the next step: count it now.
         let sides = self.open.sides();
         let lost = self.open.lost() + stats.n_leaving as u64;
-        let share = lost as Real / (stats.n_fluid as Real).max(1.0);
+        // Of all the fluid the run has had: what is left plus what was removed before.
+        let share = lost as Real / (stats.n_fluid as Real + self.open.lost() as Real).max(1.0);
         if lost > 0 && share > self.params.health.max_lost_fraction {
             return Err(Divergence {
                 step: self.step - 1,
@@ -643,9 +643,7 @@ impl Simulation {
 
     pub(super) fn gather_stats_with(&mut self, gravity: Vec2) -> StepStats {
         let volume = self.particle_volume();
-        // A fluid particle may press up to half a spacing past the wall surface (onto the wall
-        // layer) during an impact; past that it has gone through the wall.
-        let margin = 0.5 * self.params.reference.particle_spacing;
+
         // Along a periodic x, gravity's work is accumulated instead (`periodic_work`).
         let gravity = if self.params.periodic_x { Vec2::new(0.0, gravity.y) } else { gravity };
         StepStats::gather(
@@ -653,7 +651,7 @@ impl Simulation {
             volume,
             self.params.reference.n0,
             gravity,
-            Bounds { domain: self.params.domain, margin, sides: self.open.sides() },
+            self.open.bounds(),
             &mut self.scratch.partials,
         )
     }

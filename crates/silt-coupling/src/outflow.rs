@@ -66,13 +66,6 @@ impl OpenSides {
         [x.x < lo.x, x.x > hi.x, x.y < lo.y, x.y > hi.y]
     }
 
-    /// Whether `x` has left `domain` through an open side (and through no closed one).
-    #[inline]
-    pub fn left_through_open(&self, x: Vec2, domain: (Vec2, Vec2)) -> bool {
-        let beyond = Self::beyond(x, domain);
-        beyond.iter().any(|&b| b) && beyond.iter().zip(&self.0).all(|(&b, &open)| !b || open)
-    }
-
     /// Whether `x` lies beyond a closed side of `domain` (it went through a wall).
     #[inline]
     pub fn beyond_closed(&self, x: Vec2, domain: (Vec2, Vec2)) -> bool {
@@ -139,6 +132,11 @@ mod tests {
         });
     }
 
+    fn leaving_or_leaked(bounds: &Bounds, x: Real, y: Real) -> (bool, bool) {
+        let x = Vec2::new(x, y);
+        (bounds.leaving(x), bounds.leaked(x))
+    }
+
     #[test]
     fn a_tank_is_open_at_the_top_only() {
         // A 1 m × 1 m tank of wall particles every 0.1 m, 0.05 m outside the box.
@@ -153,16 +151,15 @@ mod tests {
         let sides = OpenSides::find(&p, domain, 0.1, 0.15, false);
         assert_eq!(sides, OpenSides([false, false, false, true]));
         assert_eq!(sides.describe(), "top (y max)");
-        // Over the top: lost; through the right wall or over the top beside it: a leak.
-        assert!(sides.left_through_open(Vec2::new(0.99, 1.01), domain));
-        assert!(!sides.left_through_open(Vec2::new(1.01, 0.5), domain));
-        assert!(sides.beyond_closed(Vec2::new(1.01, 0.5), domain));
-        assert!(sides.beyond_closed(Vec2::new(1.01, 1.01), domain));
-        assert!(!sides.left_through_open(Vec2::new(0.5, 0.5), domain));
-        // Above the top while pressed onto the right wall's layer (within the margin): leaving.
+        // Over the top: leaving; through the right wall, or past it by more than the margin
+        // beside the top: a leak; inside: neither.
         let bounds = Bounds { domain, margin: 0.05, sides };
-        assert!(bounds.leaving(Vec2::new(1.02, 1.01)) && !bounds.leaked(Vec2::new(1.02, 1.01)));
-        assert!(!bounds.leaving(Vec2::new(1.08, 1.01)) && bounds.leaked(Vec2::new(1.08, 1.01)));
+        assert_eq!(leaving_or_leaked(&bounds, 0.99, 1.01), (true, false));
+        assert_eq!(leaving_or_leaked(&bounds, 1.08, 0.5), (false, true));
+        assert_eq!(leaving_or_leaked(&bounds, 1.08, 1.01), (false, true));
+        assert_eq!(leaving_or_leaked(&bounds, 0.5, 0.5), (false, false));
+        // Above the top while pressed onto the right wall's layer (within the margin): leaving.
+        assert_eq!(leaving_or_leaked(&bounds, 1.02, 1.01), (true, false));
         // Periodic in x: neither end is open even without walls.
         let floor_only = {
             let mut q = Particles::new();

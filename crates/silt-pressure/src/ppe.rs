@@ -581,18 +581,23 @@ impl SemiImplicit {
         (kappa * dt * dt / n0, n_active)
     }
 
-    /// Relaxed Jacobi on the consistent system with p ≥ 0; returns (sweeps, mean density error).
+    /// The consistent system with p ≥ 0 by `iteration`; returns (products with the matrix —
+    /// sweeps or conjugate-gradient iterations —, mean density error).
     fn solve_consistent(
         &mut self,
         input: &PressureInput<'_>,
         pressure: &mut [Real],
         density_tolerance: Real,
         max_iterations: usize,
+        iteration: ConsistentIteration,
     ) -> (usize, Real) {
         // ω = 0.5 as in IISPH; 0.7 already diverges on the dam break.
         const RELAXATION: Real = 0.5;
         let (to_density, n_active) = self.set_up_consistent(input, pressure);
         let mf = &mut self.matrix_free;
+        if iteration == ConsistentIteration::ConjugateGradient {
+            return mf.conjugate_gradient(input, pressure, density_tolerance, max_iterations, to_density / n_active);
+        }
         let mut sweeps = 0;
         let mut error = Real::INFINITY;
         while sweeps < max_iterations {
@@ -607,28 +612,28 @@ impl SemiImplicit {
     }
 }
 
-impl SemiImplicit {
+impl MatrixFree {
     /// The consistent system by conjugate gradient on its active set (see
-    /// [`ConsistentIteration::ConjugateGradient`]); returns (products with the matrix, mean
-    /// density error). Hand-written rather than faer's: the iteration runs on a set of rows that
-    /// changes between restarts, and stops on the density error of the complementarity problem
+    /// [`ConsistentIteration::ConjugateGradient`]), once set up; `to_error` turns a summed
+    /// residual into a mean density error. Returns (products with the matrix, mean density
+    /// error). Hand-written rather than faer's: the iteration runs on a set of rows that changes
+    /// between restarts, and stops on the density error of the complementarity problem
     /// (residuals where the fluid carries pressure or is still compressed), not on a residual norm.
-    fn solve_consistent_cg(
+    fn conjugate_gradient(
         &mut self,
         input: &PressureInput<'_>,
         pressure: &mut [Real],
         density_tolerance: Real,
         max_iterations: usize,
+        to_error: Real,
     ) -> (usize, Real) {
-        let (to_density, n_active) = self.set_up_consistent(input, pressure);
         let n = input.kind.len();
-        let mf = &mut self.matrix_free;
         let mut products = 0;
         let mut error = Real::INFINITY;
-        let [mut r, mut z, mut d, mut q] = std::mem::take(&mut mf.cg);
-        let mut in_set = std::mem::take(&mut mf.in_set);
-        let mut partial = std::mem::take(&mut mf.partial_error);
-        let mut pairs = std::mem::take(&mut mf.partial_pairs);
+        let [mut r, mut z, mut d, mut q] = std::mem::take(&mut self.cg);
+        let mut in_set = std::mem::take(&mut self.in_set);
+        let mut partial = std::mem::take(&mut self.partial_error);
+        let mut pairs = std::mem::take(&mut self.partial_pairs);
         for v in [&mut r, &mut z, &mut d, &mut q] {
             v.resize(n, 0.0);
         }
@@ -638,10 +643,10 @@ impl SemiImplicit {
         while products < max_iterations {
             // The residual at the current pressure; the set is where the fluid carries pressure
             // or is still compressed. z = M⁻¹ r and d = z start the gradient from here.
-            let active = std::mem::take(&mut mf.active);
-            mf.product(input, pressure, &active, &mut q);
+            let active = std::mem::take(&mut self.active);
+            self.product(input, pressure, &active, &mut q);
             products += 1;
-            let (rhs, diag, p) = (&mf.rhs, &mf.diag, &*pressure);
+            let (rhs, diag, p) = (&self.rhs, &self.diag, &*pressure);
             (r.par_chunks_mut(b), z.par_chunks_mut(b), d.par_chunks_mut(b), in_set.par_chunks_mut(b))
                 .into_par_iter()
                 .zip(pairs.par_iter_mut())
@@ -661,15 +666,15 @@ impl SemiImplicit {
                     }
                     *out = (error, rz);
                 });
-            mf.active = active;
+            self.active = active;
             let (sum, mut rz) = pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1));
-            error = sum * to_density / n_active;
+            error = sum * to_error;
             if error < density_tolerance {
                 break;
             }
             // Preconditioned conjugate gradient on the set, from the current pressure.
             while products < max_iterations {
-                mf.product(input, &d, &in_set, &mut q);
+                self.product(input, &d, &in_set, &mut q);
                 products += 1;
                 let dq = chunked_sum(n, &mut partial, |k| d[k] * q[k]);
                 // A direction without curvature (round-off at convergence): restart from here.
@@ -677,7 +682,7 @@ impl SemiImplicit {
                     break;
                 }
                 let alpha = rz / dq;
-                let diag = &mf.diag;
+                let diag = &self.diag;
                 (pressure.par_chunks_mut(b), r.par_chunks_mut(b), z.par_chunks_mut(b))
                     .into_par_iter()
                     .zip(pairs.par_iter_mut())
@@ -697,7 +702,7 @@ impl SemiImplicit {
                         *out = (error, rz);
                     });
                 let (sum, rz_next) = pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1));
-                error = sum * to_density / n_active;
+                error = sum * to_error;
                 if error < density_tolerance {
                     break;
                 }
@@ -708,10 +713,10 @@ impl SemiImplicit {
             // Tension is not carried: clamp, then the next residual updates the set.
             pressure.par_iter_mut().with_min_len(b).for_each(|p| *p = p.max(0.0));
         }
-        mf.partial_pairs = pairs;
-        mf.cg = [r, z, d, q];
-        mf.in_set = in_set;
-        mf.partial_error = partial;
+        self.partial_pairs = pairs;
+        self.cg = [r, z, d, q];
+        self.in_set = in_set;
+        self.partial_error = partial;
         (products, error)
     }
 }
@@ -719,14 +724,8 @@ impl SemiImplicit {
 impl PressureSolver for SemiImplicit {
     fn solve(&mut self, input: &PressureInput<'_>, pressure: &mut [Real]) -> Result<PressureReport, PressureError> {
         if let System::Consistent { density_tolerance, max_iterations, iteration } = self.params.system {
-            let (iterations, error) = match iteration {
-                ConsistentIteration::Jacobi => {
-                    self.solve_consistent(input, pressure, density_tolerance, max_iterations)
-                }
-                ConsistentIteration::ConjugateGradient => {
-                    self.solve_consistent_cg(input, pressure, density_tolerance, max_iterations)
-                }
-            };
+            let (iterations, error) =
+                self.solve_consistent(input, pressure, density_tolerance, max_iterations, iteration);
             if !error.is_finite() || pressure.iter().any(|p| !p.is_finite()) {
                 return Err(PressureError::NotConverged(format!("consistent system: density error {error:.3e}")));
             }

@@ -175,6 +175,8 @@ impl Simulation {
             return Err(SetupError::ModuleCompiledOut(what.to_string()));
         }
         let modules = Modules::new(&params, &phases, &pressure.policy())?;
+        let mut particles = particles;
+        modules.size_evolved_number_density(&mut particles);
         let Reference { particle_spacing: l0, influence_radius: r_e, .. } = params.reference;
         let weight = params.kernel.with_radius(r_e);
         let lattice = Reference::from_lattice(&weight, l0);
@@ -314,6 +316,7 @@ impl Simulation {
             body.present = present;
         }
         self.particles = state.particles;
+        self.modules.size_evolved_number_density(&mut self.particles);
         self.time = state.time;
         self.step = state.step;
         self.initial_mechanical_energy = state.initial_mechanical_energy;

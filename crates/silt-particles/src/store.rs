@@ -91,8 +91,11 @@ pub struct Particles {
     pub number_density: Vec<Real>,
     /// The number density a weakly compressible run with the continuity equation turns into
     /// pressure: carried by that equation for fluid, the positions' value for boundary particles
-    /// (NaN until first set).
+    /// (NaN until first set). Empty, costing nothing, unless the store
+    /// [carries it](Self::carry_evolved_number_density).
     pub evolved_number_density: Vec<Real>,
+    /// Whether `evolved_number_density` is carried (one entry per particle) or left empty.
+    carries_evolved: bool,
     /// Passive marker carried with the particle (0: none), for showing internal deformation.
     pub tracer: Vec<u8>,
     next_id: u64,
@@ -159,8 +162,8 @@ impl Particles {
         self.id.is_empty()
     }
 
-    /// Adds a particle with a fresh id, zero pressure and zero number density (the evolved one
-    /// NaN: not yet set); returns its id.
+    /// Adds a particle with a fresh id, zero pressure and zero number density (the evolved one,
+    /// when carried, NaN: not yet set); returns its id.
     pub fn push(&mut self, p: NewParticle) -> ParticleId {
         let id = ParticleId(self.next_id);
         self.next_id += 1;
@@ -174,7 +177,9 @@ impl Particles {
         self.density.push(p.density);
         self.viscosity.push(p.viscosity);
         self.number_density.push(0.0);
-        self.evolved_number_density.push(Real::NAN);
+        if self.carries_evolved {
+            self.evolved_number_density.push(Real::NAN);
+        }
         self.tracer.push(p.tracer);
         id
     }
@@ -220,7 +225,9 @@ impl Particles {
         gather(&mut self.density, done, order, increasing);
         gather(&mut self.viscosity, done, order, increasing);
         gather(&mut self.number_density, done, order, increasing);
-        gather(&mut self.evolved_number_density, done, order, increasing);
+        if self.carries_evolved {
+            gather(&mut self.evolved_number_density, done, order, increasing);
+        }
         gather(&mut self.tracer, done, order, increasing);
     }
 
@@ -237,6 +244,7 @@ impl Particles {
         self.viscosity.clone_from(&other.viscosity);
         self.number_density.clone_from(&other.number_density);
         self.evolved_number_density.clone_from(&other.evolved_number_density);
+        self.carries_evolved = other.carries_evolved;
         self.tracer.clone_from(&other.tracer);
         self.next_id = other.next_id;
     }
@@ -257,24 +265,46 @@ impl Particles {
         true
     }
 
-    /// True when every column has one entry per particle (a store filled column by column).
+    /// Carries the evolved number density from now on: the column gets one entry per particle,
+    /// NaN (not yet set) for those it did not have. Only a run with the continuity equation
+    /// needs it; the others save its 8 bytes per particle (16 with the last good copy).
+    pub fn carry_evolved_number_density(&mut self) {
+        self.carries_evolved = true;
+        self.evolved_number_density.resize(self.len(), Real::NAN);
+    }
+
+    /// Stops carrying the evolved number density and frees its column.
+    pub fn drop_evolved_number_density(&mut self) {
+        self.carries_evolved = false;
+        self.evolved_number_density = Vec::new();
+    }
+
+    /// Whether the evolved number density is carried (see
+    /// [`carry_evolved_number_density`](Self::carry_evolved_number_density)).
+    pub fn carries_evolved_number_density(&self) -> bool {
+        self.carries_evolved
+    }
+
+    /// True when every column has one entry per particle (a store filled column by column); the
+    /// evolved number density has one per particle when carried and none otherwise.
     pub fn columns_consistent(&self) -> bool {
         let n = self.id.len();
-        [
-            self.kind.len(),
-            self.phase.len(),
-            self.body.len(),
-            self.position.len(),
-            self.velocity.len(),
-            self.pressure.len(),
-            self.density.len(),
-            self.viscosity.len(),
-            self.number_density.len(),
-            self.evolved_number_density.len(),
-            self.tracer.len(),
-        ]
-        .iter()
-        .all(|&len| len == n)
+        let evolved = if self.carries_evolved { n } else { 0 };
+        self.evolved_number_density.len() == evolved
+            && [
+                self.kind.len(),
+                self.phase.len(),
+                self.body.len(),
+                self.position.len(),
+                self.velocity.len(),
+                self.pressure.len(),
+                self.density.len(),
+                self.viscosity.len(),
+                self.number_density.len(),
+                self.tracer.len(),
+            ]
+            .iter()
+            .all(|&len| len == n)
     }
 
     /// Number of particles of the given kind.
@@ -346,6 +376,35 @@ mod tests {
         assert_eq!(p.id.iter().map(|i| i.0).collect::<Vec<_>>(), vec![0, 1, 5, 4]);
         p.permute(&[0, 1, 2, 3]);
         assert_eq!(p.id.iter().map(|i| i.0).collect::<Vec<_>>(), vec![0, 1, 5, 4]);
+    }
+
+    #[test]
+    fn the_evolved_number_density_is_carried_only_when_asked_for() {
+        let mut p = Particles::new();
+        for k in 0..3 {
+            p.push(fluid_at(k as Real));
+        }
+        assert!(p.evolved_number_density.is_empty() && p.columns_consistent());
+        p.carry_evolved_number_density();
+        assert_eq!(p.evolved_number_density.len(), 3);
+        assert!(p.evolved_number_density.iter().all(|n| n.is_nan()));
+        p.evolved_number_density = vec![1.0, 2.0, 3.0];
+        p.push(fluid_at(3.0));
+        p.permute(&[3, 2, 1, 0]);
+        p.retain(|k| k != 1);
+        assert!(p.columns_consistent());
+        assert!(p.evolved_number_density[0].is_nan());
+        assert_eq!(&p.evolved_number_density[1..], &[2.0, 1.0]);
+        let mut copy = Particles::new();
+        copy.copy_from(&p);
+        assert!(copy.carries_evolved_number_density() && copy.columns_consistent());
+        // A column of the wrong length is caught.
+        p.evolved_number_density.pop();
+        assert!(!p.columns_consistent());
+        p.drop_evolved_number_density();
+        assert!(p.evolved_number_density.is_empty() && p.columns_consistent());
+        copy.copy_from(&p);
+        assert!(!copy.carries_evolved_number_density() && copy.evolved_number_density.is_empty());
     }
 
     #[test]

@@ -340,7 +340,12 @@ fn decode(bytes: &[u8]) -> Result<Checkpoint, String> {
     p.density = d.reals("density")?;
     p.viscosity = d.reals("viscosity")?;
     p.number_density = d.reals("number_density")?;
-    p.evolved_number_density = d.reals("evolved_number_density")?;
+    // Written empty by a run that does not carry it (no continuity equation).
+    let evolved = d.reals("evolved_number_density")?;
+    if !evolved.is_empty() {
+        p.carry_evolved_number_density();
+        p.evolved_number_density = evolved;
+    }
     p.tracer = d.column(1, "tracer", |b| b[0])?;
     if !p.columns_consistent() || p.len() as u64 != meta.n_particles {
         return Err("the particle columns have different lengths".into());
@@ -504,6 +509,8 @@ mod tests {
         assert_eq!(a.density, b.density);
         assert_eq!(a.viscosity, b.viscosity);
         assert_eq!(a.number_density, b.number_density);
+        assert_eq!(a.carries_evolved_number_density(), b.carries_evolved_number_density());
+        assert_eq!(a.evolved_number_density.len(), b.evolved_number_density.len());
         assert!(
             a.evolved_number_density.iter().zip(&b.evolved_number_density).all(|(x, y)| x.to_bits() == y.to_bits())
         );

@@ -93,6 +93,16 @@ struct ArtificialStage {
 }
 
 impl Modules {
+    /// Gives `particles` the evolved number density column when the continuity equation
+    /// carries it, and frees it otherwise.
+    pub(super) fn size_evolved_number_density(&self, particles: &mut Particles) {
+        if self.continuity.is_some() {
+            particles.carry_evolved_number_density();
+        } else {
+            particles.drop_evolved_number_density();
+        }
+    }
+
     /// The stages `params` and `phases` switch on; the policy gives artificial viscosity its
     /// signal speed. With the physics modules compiled out only artificial viscosity can be on
     /// (`Simulation::new` refuses the rest first).

@@ -10,11 +10,13 @@
 //!   matching F, `--end-to-end [--sim-time T]` only the dam break, `--modules` only the
 //!   overhead of the physics modules on a Newtonian step (compiled in against compiled out),
 //!   `--peers [--spacing L0] [--method M]` only the dam break beside the DFSPH peers, one thread
-//!   each (see `peers.rs`).
+//!   each (see `peers.rs`), `--scaling [--size N] [--threads T]` only the step's cost at 10k,
+//!   100k and 1M fluid particles (see `scaling.rs`).
 //!
 //! The alias in `.cargo/config.toml` builds this in release mode, since validation runs physics.
 
 mod peers;
+mod scaling;
 
 use clap::{Parser, Subcommand};
 use silt_pressure::Method;
@@ -104,6 +106,18 @@ enum Task {
         /// Silt's methods in `--peers` (default both).
         #[arg(long, value_enum)]
         method: Vec<Method>,
+        /// Only the step's cost against the particle count: the dam break at about 10k, 100k and
+        /// 1M fluid particles with each method, every step of a short run timed; the median cost
+        /// per fluid particle-step, the pressure iterations per step, and a chart (PNG, SVG) in
+        /// target/bench/ (about 10 minutes).
+        #[arg(long)]
+        scaling: bool,
+        /// Fluid particle counts of `--scaling` (repeat; default 10000, 100000 and 1000000).
+        #[arg(long)]
+        size: Vec<usize>,
+        /// Threads of `--scaling` (default 1: the cost per core).
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
     },
 }
 
@@ -406,6 +420,7 @@ fn main() -> ExitCode {
         Task::Bench { peers: true, sim_time, spacing, method, .. } => {
             peers::run(&workspace_root(), sim_time, spacing, method)
         }
+        Task::Bench { scaling: true, size, threads, .. } => scaling::run(&workspace_root(), size, threads),
         Task::Bench { end_to_end: true, sim_time, .. } => end_to_end(sim_time),
         Task::Bench { filter: Some(f), .. } => bench(Some(f)),
         Task::Bench { sim_time, .. } => match bench(None) {

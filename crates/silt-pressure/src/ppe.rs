@@ -93,7 +93,10 @@ pub enum Source {
     #[default]
     DensityInvariance,
     /// Velocity divergence plus a share of density invariance (Tanaka & Masunaga 2010):
-    /// `∇·u*/Δt + γ (n0 − n*_i)/(n0 Δt²)`.
+    /// `∇·u*/Δt + γ (n0 − n*_i)/(n0 Δt²)`. In the `Consistent` system its counterpart is
+    /// `(Δt ṅ*_i + γ (n*_i − n0)) / (κ Δt²)`, with `ṅ*` the rate at which u* changes `n` at x*
+    /// (`D u*`): the correction stops the compression and removes a share γ of the density error,
+    /// and the solve starts from the whole last pressure.
     Mixed {
         /// γ, the weight of the density-invariance part (0.01 to 0.1 is usual).
         density_weight: Real,
@@ -508,6 +511,15 @@ impl MatrixFree {
         product
     }
 
+    /// Row `k` of `D` applied to a velocity field: the rate `ṅ_k` [1/s] at which the motion
+    /// changes `n_k`, every neighbour (dummies too) moving at its own velocity.
+    #[inline]
+    fn rate_at(&self, k: usize, velocity: &[Vec2]) -> Real {
+        let (movable, dummies) = self.row(k);
+        let u_k = velocity[k];
+        movable.iter().chain(dummies).map(|pair| pair.g().dot(&(u_k - velocity[pair.j as usize]))).sum()
+    }
+
     /// `out_k = (D W Dᵀ v)_k` on the rows in `rows` (0 elsewhere), from the cached pairs.
     fn product(&mut self, input: &PressureInput<'_>, v: &[Real], rows: &[bool], out: &mut [Real]) {
         let mut displacement = std::mem::take(&mut self.displacement);
@@ -565,17 +577,38 @@ impl SemiImplicit {
         let mf = &mut self.matrix_free;
         mf.prepare(input);
         let gamma = self.params.source_relaxation;
-        mf.rhs.clear();
-        mf.rhs.extend(
-            (0..n).map(|i| if mf.active[i] { gamma * (input.number_density[i] - n0) / (kappa * dt * dt) } else { 0.0 }),
-        );
-        // Warm start from half the last pressure (IISPH's choice), inactive particles at 0. More
-        // of it saves Jacobi sweeps on the dam break (0.8: 0.6 times as many) but from 0.65 on,
-        // the settled hydrostatic column starts to pump: the bottom pressure swings by ±10 % ρgH
-        // from step to step.
-        const WARM_START: Real = 0.5;
+        // Density invariance asks the correction to bring n* back to n0; the mixed source asks it
+        // to stop the compression rate ṅ* of u* at x*, plus a share of the density error.
+        let (rate_weight, density_weight) = match self.params.source {
+            Source::DensityInvariance => (0.0, gamma),
+            Source::Mixed { density_weight } => (1.0, gamma * density_weight),
+        };
+        let mut rhs = std::mem::take(&mut mf.rhs);
+        rhs.resize(n, 0.0);
+        let (blocks, active) = (&*mf, &mf.active);
+        rhs.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(i, out)| {
+            *out = if active[i] {
+                let rate = if rate_weight > 0.0 { rate_weight * dt * blocks.rate_at(i, input.velocity) } else { 0.0 };
+                (rate + density_weight * (input.number_density[i] - n0)) / (kappa * dt * dt)
+            } else {
+                0.0
+            };
+        });
+        mf.rhs = rhs;
+        // Warm start, inactive particles at 0. Under density invariance from half the last
+        // pressure (IISPH's choice): more of it saves Jacobi sweeps on the dam break (0.8: 0.6
+        // times as many) but from 0.65 on, the settled hydrostatic column starts to pump: the
+        // bottom pressure swings by ±10 % ρgH from step to step.
+        let warm_start: Real = match self.params.source {
+            Source::DensityInvariance => 0.5,
+            // The mixed source does not pump (its density share is small): the whole last
+            // pressure, so that a settled column needs only the step's change. Hydrostatic tank
+            // (l0 0.02 m, 2 s), conjugate gradient at 1e-4: 6.4 products per step against 16.4
+            // from half of it.
+            Source::Mixed { .. } => 1.0,
+        };
         for (i, (p, &active)) in pressure.iter_mut().zip(&mf.active).enumerate() {
-            *p = if active { WARM_START * p.max(0.0) } else { input.prescribed_at(i).unwrap_or(0.0) };
+            *p = if active { warm_start * p.max(0.0) } else { input.prescribed_at(i).unwrap_or(0.0) };
         }
         let n_active = mf.active.iter().filter(|&&a| a).count().max(1) as Real;
         (kappa * dt * dt / n0, n_active)

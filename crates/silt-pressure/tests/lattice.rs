@@ -4,8 +4,8 @@ use silt_math::{Real, Vec2, vec2};
 use silt_operators::{Kernel, KernelWeight, Reference, Stencil, Weight, number_density};
 use silt_particles::{Kind, NeighbourList, NeighbourSearch};
 use silt_pressure::{
-    ConsistentIteration, LinearSolver, PpeParams, PressureInput, PressureSolver, SemiImplicit, SoundSpeed, System,
-    WcParams, WeaklyCompressible,
+    ConsistentIteration, LinearSolver, PpeParams, PressureInput, PressureSolver, SemiImplicit, SoundSpeed, Source,
+    System, WcParams, WeaklyCompressible,
 };
 
 const L0: Real = 0.01;
@@ -251,6 +251,61 @@ fn the_consistent_system_gives_pressure_rising_with_depth_and_meets_its_toleranc
     let off = |v: &[Real]| v.iter().zip(converged).map(|(a, b)| (a - b).abs()).fold(0.0, Real::max) / converged[0];
     assert!(off(cg) <= 0.01 && off(cg) < off(jacobi), "CG {cg:?}, Jacobi {jacobi:?}, converged {converged:?}");
     assert!(cg_products < jacobi_products, "CG {cg_products} products, Jacobi {jacobi_products} sweeps");
+}
+
+#[test]
+fn the_mixed_source_stops_a_block_falling_onto_its_wall_with_the_hydrostatic_gradient() {
+    // A block on the lattice (n* = n0 inside) whose velocity after the prediction is gravity's
+    // Δt g: the mixed source asks the correction to stop the compression that motion makes
+    // against the wall. The pressure that does is harmonic with ∂p/∂y = −ρ g at the wall and 0 on
+    // the free sides and top; in the middle of a block twelve times wider than deep the sides are
+    // far (their effect decays as exp(−π x / 2H)), and it is the hydrostatic gradient.
+    let (nx, ny) = (96, 8);
+    let mut s = block(nx, ny, 3);
+    s.weight = Kernel::Wendland1995.with_radius(2.1 * L0);
+    s.reference = Reference::from_lattice(&s.weight, L0);
+    let mut n = vec![0.0; s.positions.len()];
+    number_density(&stencil(&s), &mut n);
+    let (rho, g, dt) = (1000.0, 9.81, 1e-3);
+    let velocity: Vec<Vec2> =
+        s.kind.iter().map(|k| if *k == Kind::Fluid { vec2(0.0, -g * dt) } else { Vec2::zeros() }).collect();
+    let density = vec![rho; n.len()];
+    let input = input(&s, &n, &velocity, &density, dt);
+    let params = PpeParams {
+        system: System::Consistent {
+            density_tolerance: 1e-10,
+            max_iterations: 50000,
+            iteration: ConsistentIteration::ConjugateGradient,
+        },
+        source: Source::Mixed { density_weight: 0.05 },
+        ..PpeParams::default()
+    };
+    let mut ppe = SemiImplicit::new(params);
+    let mut p = vec![0.0; n.len()];
+    let report = ppe.solve(&input, &mut p).unwrap();
+    assert!(report.relative_residual < 1e-10, "{report:?}");
+    let (x_lo, x_hi) = (40.0 * L0, 56.0 * L0);
+    let row_mean = |y: Real| {
+        let v: Vec<Real> = (0..n.len())
+            .filter(|&k| s.kind[k] == Kind::Fluid && (s.positions[k].y - y).abs() < 1e-9)
+            .filter(|&k| s.positions[k].x > x_lo && s.positions[k].x < x_hi)
+            .map(|k| p[k])
+            .collect();
+        v.iter().sum::<Real>() / v.len() as Real
+    };
+    let rows: Vec<Real> = (3..ny + 3).map(|j| row_mean(j as Real * L0)).collect();
+    let pairs: Vec<Real> = rows.chunks(2).map(|c| c.iter().sum::<Real>() / c.len() as Real).collect();
+    // Rows pair up (the (p_i + p_j) form does not see a pressure alternating row by row), so the
+    // gradient is read from means over pairs of rows. Measured: 196.16, 196.14 and 196.02 Pa per
+    // two rows against 196.2.
+    let hydrostatic_step = 2.0 * rho * g * L0;
+    for w in pairs.windows(2) {
+        let step = w[0] - w[1];
+        assert!(
+            (step / hydrostatic_step - 1.0).abs() < 5e-3,
+            "{step} Pa per two rows against {hydrostatic_step}: pairs {pairs:?}, rows {rows:?}"
+        );
+    }
 }
 
 #[test]

@@ -184,17 +184,40 @@ fn a_manufactured_solution_is_recovered_by_every_solver() {
     }
 }
 
+/// A block of `nx × ny` fluid sites on three boundary rows, with the smooth kernel the
+/// hydrostatic scene uses, and its lattice number density.
+fn smooth_block(nx: usize, ny: usize) -> (Setup, Vec<Real>) {
+    let mut s = block(nx, ny, 3);
+    s.weight = Kernel::Wendland1995.with_radius(2.1 * L0);
+    s.reference = Reference::from_lattice(&s.weight, L0);
+    let mut n = vec![0.0; s.positions.len()];
+    number_density(&stencil(&s), &mut n);
+    (s, n)
+}
+
+/// The mean pressure of each fluid row of a `smooth_block` of `ny` rows over `x_lo < x < x_hi`,
+/// and the means over pairs of rows (the (p_i + p_j) form cannot see a pressure alternating row
+/// by row, so rows pair up).
+fn row_and_pair_means(s: &Setup, p: &[Real], ny: usize, x_lo: Real, x_hi: Real) -> (Vec<Real>, Vec<Real>) {
+    let row_mean = |y: Real| {
+        let v: Vec<Real> = (0..p.len())
+            .filter(|&k| s.kind[k] == Kind::Fluid && (s.positions[k].y - y).abs() < 1e-9)
+            .filter(|&k| s.positions[k].x > x_lo && s.positions[k].x < x_hi)
+            .map(|k| p[k])
+            .collect();
+        v.iter().sum::<Real>() / v.len() as Real
+    };
+    let rows: Vec<Real> = (3..ny + 3).map(|j| row_mean(j as Real * L0)).collect();
+    let pairs = rows.chunks(2).map(|c| c.iter().sum::<Real>() / c.len() as Real).collect();
+    (rows, pairs)
+}
+
 #[test]
 fn the_consistent_system_gives_pressure_rising_with_depth_and_meets_its_tolerance() {
     // A resting block on a wall, compressed in proportion to depth as a hydrostatic column is:
     // the pressure that undoes it must be non-negative and grow with depth.
     let (nx, ny) = (24, 16);
-    let mut s = block(nx, ny, 3);
-    // The smooth kernel, as the hydrostatic scene uses.
-    s.weight = Kernel::Wendland1995.with_radius(2.1 * L0);
-    s.reference = Reference::from_lattice(&s.weight, L0);
-    let mut n = vec![0.0; s.positions.len()];
-    number_density(&stencil(&s), &mut n);
+    let (s, mut n) = smooth_block(nx, ny);
     let top = (ny + 2) as Real * L0;
     for (k, x) in s.positions.iter().enumerate() {
         if s.kind[k] == Kind::Fluid {
@@ -220,22 +243,11 @@ fn the_consistent_system_gives_pressure_rising_with_depth_and_meets_its_toleranc
         assert!(report.relative_residual < tolerance, "{iteration:?}: {report:?}");
         assert!(p.iter().all(|&v| v >= 0.0), "{iteration:?}");
         // Mean pressure of the fluid rows, away from the free side columns.
-        let x_lo = 6.0 * L0;
-        let x_hi = (nx - 3) as Real * L0;
-        let row_mean = |y: Real| {
-            let v: Vec<Real> = (0..n.len())
-                .filter(|&k| s.kind[k] == Kind::Fluid && (s.positions[k].y - y).abs() < 1e-9)
-                .filter(|&k| s.positions[k].x > x_lo && s.positions[k].x < x_hi)
-                .map(|k| p[k])
-                .collect();
-            v.iter().sum::<Real>() / v.len() as Real
-        };
-        let rows: Vec<Real> = (3..ny + 3).map(|j| row_mean(j as Real * L0)).collect();
+        let (rows, pairs) = row_and_pair_means(&s, &p, ny, 6.0 * L0, (nx - 3) as Real * L0);
         assert!(rows[0] > 0.0, "{iteration:?}: the bottom row carries pressure: {rows:?}");
         // The (p_i + p_j) form cannot see a pressure that alternates row by row (it exerts no
         // net force), so rows alternate by up to a third; means over pairs of rows must fall
         // with height.
-        let pairs: Vec<Real> = rows.chunks(2).map(|c| c.iter().sum::<Real>() / c.len() as Real).collect();
         for w in pairs.windows(2) {
             assert!(
                 w[0] > w[1],
@@ -261,11 +273,7 @@ fn the_mixed_source_stops_a_block_falling_onto_its_wall_with_the_hydrostatic_gra
     // the free sides and top; in the middle of a block twelve times wider than deep the sides are
     // far (their effect decays as exp(−π x / 2H)), and it is the hydrostatic gradient.
     let (nx, ny) = (96, 8);
-    let mut s = block(nx, ny, 3);
-    s.weight = Kernel::Wendland1995.with_radius(2.1 * L0);
-    s.reference = Reference::from_lattice(&s.weight, L0);
-    let mut n = vec![0.0; s.positions.len()];
-    number_density(&stencil(&s), &mut n);
+    let (s, n) = smooth_block(nx, ny);
     let (rho, g, dt) = (1000.0, 9.81, 1e-3);
     let velocity: Vec<Vec2> =
         s.kind.iter().map(|k| if *k == Kind::Fluid { vec2(0.0, -g * dt) } else { Vec2::zeros() }).collect();
@@ -284,19 +292,8 @@ fn the_mixed_source_stops_a_block_falling_onto_its_wall_with_the_hydrostatic_gra
     let mut p = vec![0.0; n.len()];
     let report = ppe.solve(&input, &mut p).unwrap();
     assert!(report.relative_residual < 1e-10, "{report:?}");
-    let (x_lo, x_hi) = (40.0 * L0, 56.0 * L0);
-    let row_mean = |y: Real| {
-        let v: Vec<Real> = (0..n.len())
-            .filter(|&k| s.kind[k] == Kind::Fluid && (s.positions[k].y - y).abs() < 1e-9)
-            .filter(|&k| s.positions[k].x > x_lo && s.positions[k].x < x_hi)
-            .map(|k| p[k])
-            .collect();
-        v.iter().sum::<Real>() / v.len() as Real
-    };
-    let rows: Vec<Real> = (3..ny + 3).map(|j| row_mean(j as Real * L0)).collect();
-    let pairs: Vec<Real> = rows.chunks(2).map(|c| c.iter().sum::<Real>() / c.len() as Real).collect();
-    // Rows pair up (the (p_i + p_j) form does not see a pressure alternating row by row), so the
-    // gradient is read from means over pairs of rows. Measured: 196.16, 196.14 and 196.02 Pa per
+    let (rows, pairs) = row_and_pair_means(&s, &p, ny, 40.0 * L0, 56.0 * L0);
+    // The gradient is read from the means over pairs of rows. Measured: 196.16, 196.14 and 196.02 Pa per
     // two rows against 196.2.
     let hydrostatic_step = 2.0 * rho * g * L0;
     for w in pairs.windows(2) {

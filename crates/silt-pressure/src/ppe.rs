@@ -96,7 +96,11 @@ pub enum Source {
     /// `∇·u*/Δt + γ (n0 − n*_i)/(n0 Δt²)`. In the `Consistent` system its counterpart is
     /// `(Δt ṅ*_i + γ (n*_i − n0)) / (κ Δt²)`, with `ṅ*` the rate at which u* changes `n` at x*
     /// (`D u*`): the correction stops the compression and removes a share γ of the density error,
-    /// and the solve starts from the whole last pressure.
+    /// and the solve starts from the whole last pressure. Measured with γ = 0.05: on the
+    /// hydrostatic tank (l0 0.02 m, 2 s) the conjugate gradient at a tolerance of 1e-6 takes 8.3
+    /// products per step (the default, 132 sweeps) for a bottom pressure 0.05 % off with 0.03 %
+    /// noise (−0.35 %, 0.18 %); but on the dam break (l0 0.05 m) it diverges at 0.3 s, the
+    /// gradient at its iteration limit, and Jacobi takes 74 sweeps per step. Not the default.
     Mixed {
         /// γ, the weight of the density-invariance part (0.01 to 0.1 is usual).
         density_weight: Real,

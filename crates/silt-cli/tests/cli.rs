@@ -103,6 +103,14 @@ fn a_short_run_writes_frames_series_diagnostics_and_summary() {
     assert_eq!(summary["status"], "done");
     assert_eq!(summary["pressure_method"], "wc");
     assert!((summary["simulated_time"].as_f64().unwrap() - 0.02).abs() < 1e-3);
+    // The heap held at the end is the set-up estimate grown by the step's scratch (WC keeps no
+    // solver cache beyond two columns): measured 1.22 times it on the dam break.
+    let at_end = summary["memory_bytes_per_particle_at_end"].as_f64().unwrap();
+    let estimate = summary["derived"]["memory_bytes_per_particle"].as_f64().unwrap();
+    assert!(
+        at_end >= estimate && at_end < 1.5 * estimate,
+        "{at_end} bytes per particle at the end, {estimate} estimated"
+    );
     let pvd = std::fs::read_to_string(out_dir.join("hydrostatic.pvd")).unwrap();
     assert!(pvd.contains("frame_00000.vtu") && pvd.contains("<Collection>"));
     let frames = std::fs::read_dir(&out_dir)

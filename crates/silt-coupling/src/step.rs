@@ -399,10 +399,11 @@ impl Simulation {
         self.open.sides()
     }
 
-    /// Approximate heap bytes held by the simulation (state, last good copy, neighbour structures
-    /// and scratch).
+    /// Approximate heap bytes held by the simulation (state, last good copy, neighbour structures,
+    /// the step's scratch and the pressure solver's caches; not the optional modules' buffers).
     pub fn heap_bytes(&self) -> usize {
-        self.particles.heap_bytes()
+        self.pressure.heap_bytes()
+            + self.particles.heap_bytes()
             + self.last_good.heap_bytes()
             + self.search.heap_bytes()
             + self.list.heap_bytes()

@@ -93,6 +93,11 @@ pub trait PressureSolver: Send {
 
     /// How the rest of the step treats this method (see [`Policy`]).
     fn policy(&self) -> Policy;
+
+    /// Approximate heap bytes the solver keeps between steps (its caches and scratch).
+    fn heap_bytes(&self) -> usize {
+        0
+    }
 }
 
 /// A pressure method by name: the CLI's `--pressure`, the validation's method folders and every

@@ -839,4 +839,38 @@ impl PressureSolver for SemiImplicit {
     fn policy(&self) -> Policy {
         self.params.policy()
     }
+
+    fn heap_bytes(&self) -> usize {
+        let real = std::mem::size_of::<Real>();
+        let a = &self.assembly;
+        let assembly = (a.unknown_of.capacity() + a.particle_of.capacity()) * 4
+            + a.triplets.capacity() * std::mem::size_of::<Triplet<usize, usize, Real>>()
+            + a.rhs.capacity() * real
+            + a.free_surface.capacity();
+        assembly
+            + (self.divergence.capacity() + self.diagonal_inverse.capacity()) * real
+            + self.matrix_free.heap_bytes()
+    }
+}
+
+impl MatrixFree {
+    /// Approximate heap bytes of the pair cache and the iterations' vectors.
+    fn heap_bytes(&self) -> usize {
+        let real = std::mem::size_of::<Real>();
+        let pairs: usize = self
+            .blocks
+            .iter()
+            .map(|b| {
+                (b.start.capacity() + b.movable.capacity()) * 4
+                    + (b.pairs.capacity() + b.dummies.capacity()) * std::mem::size_of::<Pair>()
+            })
+            .sum();
+        pairs
+            + self.active.capacity()
+            + self.in_set.capacity()
+            + (self.diag.capacity() + self.rhs.capacity() + self.partial_error.capacity()) * real
+            + self.displacement.capacity() * std::mem::size_of::<Vec2>()
+            + self.cg.iter().map(|v| v.capacity() * real).sum::<usize>()
+            + self.partial_pairs.capacity() * 2 * real
+    }
 }

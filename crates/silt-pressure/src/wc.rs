@@ -252,6 +252,10 @@ impl PressureSolver for WeaklyCompressible {
     fn policy(&self) -> Policy {
         self.params.policy()
     }
+
+    fn heap_bytes(&self) -> usize {
+        (self.smoothed_density.capacity() + self.wall_pressure.capacity()) * std::mem::size_of::<Real>()
+    }
 }
 
 #[cfg(test)]

@@ -102,6 +102,10 @@ pub struct RunSummary {
     pub particle_steps_per_second: f64,
     /// Frames written.
     pub n_frames: usize,
+    /// Heap held per particle at the end of the run [bytes]: the state, the last good copy, the
+    /// neighbour structures, the step's scratch and the pressure solver's caches, as they have
+    /// grown (`derived.memory_bytes_per_particle` is the estimate at set-up, before any step).
+    pub memory_bytes_per_particle_at_end: f64,
     /// Done or diverged.
     pub status: RunStatus,
     /// The diagnosis of a diverged run.
@@ -500,6 +504,7 @@ fn run_in_pool(
         min_dt: if progress.dt_min.is_finite() { progress.dt_min } else { 0.0 },
         particle_steps_per_second: if wall_seconds > 0.0 { progress.particle_steps / wall_seconds } else { 0.0 },
         n_frames: w.frames.len(),
+        memory_bytes_per_particle_at_end: sim.heap_bytes() as f64 / sim.particles.len().max(1) as f64,
         status,
         diagnosis,
         derived,

@@ -5,7 +5,6 @@
 //! step, the median cost per fluid particle-step, the pressure solve's iterations per step and each
 //! cost over the smallest size's, as `target/bench/scaling.{csv,md}` and a chart (PNG and SVG).
 
-use silt_coupling::Simulation;
 use silt_particles::Kind;
 use silt_plot::{Chart, Mark, Series};
 use silt_pressure::Method;
@@ -41,24 +40,17 @@ struct Point {
     bytes_per_particle: f64,
 }
 
-/// The dam break with about `n_fluid` fluid particles under `method`.
-fn build(root: &Path, n_fluid: usize, method: Method) -> Result<Simulation, String> {
-    let path = root.join("cases/dam_break.ron");
-    let scene = silt_scene::load(&path).map_err(|e| e.to_string())?;
-    let scene = scene.with_particle_spacing((2.0 / n_fluid as f64).sqrt());
-    let invalid = |e: silt_scene::Invalid| format!("{}: field `{}`: {}", path.display(), e.field, e.message);
-    let scene = scene.with_pressure_method(method).map_err(invalid)?;
-    Ok(scene.build().map_err(invalid)?.simulation)
-}
-
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let m = v.len() / 2;
     if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) }
 }
 
-fn measure(root: &Path, n_fluid: usize, method: Method) -> Result<Point, String> {
-    let mut sim = build(root, n_fluid, method)?;
+fn measure(n_fluid: usize, method: Method) -> Result<Point, String> {
+    // The benchmarks' own dam break, switched to `method`.
+    let mut sim = silt_benches::dam_break_with(n_fluid, 0, |scene| {
+        *scene = scene.with_pressure_method(method).expect("the shipped dam break runs under both methods");
+    });
     let (warm_up, timed) = steps(method);
     let fail = |d: silt_coupling::Divergence| format!("{method} at {n_fluid} particles diverged: {d}");
     let mut done = 0;
@@ -105,7 +97,7 @@ pub fn run(root: &Path, sizes: Vec<usize>, threads: usize) -> ExitCode {
     for method in [Method::Wc, Method::Ppe] {
         for &n in &sizes {
             eprintln!("  {method} at about {n} fluid particles ...");
-            match pool.install(|| measure(root, n, method)) {
+            match pool.install(|| measure(n, method)) {
                 Ok(p) => {
                     eprintln!(
                         "    {} fluid: {:.2} ms per step, {:.1} ns per fluid particle-step, {:.1} iterations per step",

@@ -581,36 +581,31 @@ impl SemiImplicit {
         let mf = &mut self.matrix_free;
         mf.prepare(input);
         let gamma = self.params.source_relaxation;
-        // Density invariance asks the correction to bring n* back to n0; the mixed source asks it
-        // to stop the compression rate ṅ* of u* at x*, plus a share of the density error.
-        let (rate_weight, density_weight) = match self.params.source {
-            Source::DensityInvariance => (0.0, gamma),
-            Source::Mixed { density_weight } => (1.0, gamma * density_weight),
+        // Density invariance asks the correction to bring n* back to n0, from half the last
+        // pressure (IISPH's choice): more of it saves Jacobi sweeps on the dam break (0.8: 0.6
+        // times as many) but from 0.65 on, the settled hydrostatic column starts to pump: the
+        // bottom pressure swings by ±10 % ρgH from step to step. The mixed source asks it to stop
+        // the compression rate ṅ* of u* at x*, plus a share of the density error; it does not
+        // pump (that share is small), so it starts from the whole last pressure and a settled
+        // column needs only the step's change: hydrostatic tank (l0 0.02 m, 2 s), conjugate
+        // gradient at 1e-4, 6.4 products per step against 16.4 from half of it.
+        let (with_rate, density_weight, warm_start) = match self.params.source {
+            Source::DensityInvariance => (false, gamma, 0.5),
+            Source::Mixed { density_weight } => (true, gamma * density_weight, 1.0),
         };
         let mut rhs = std::mem::take(&mut mf.rhs);
         rhs.resize(n, 0.0);
         let (blocks, active) = (&*mf, &mf.active);
         rhs.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(i, out)| {
             *out = if active[i] {
-                let rate = if rate_weight > 0.0 { rate_weight * dt * blocks.rate_at(i, input.velocity) } else { 0.0 };
+                let rate = if with_rate { dt * blocks.rate_at(i, input.velocity) } else { 0.0 };
                 (rate + density_weight * (input.number_density[i] - n0)) / (kappa * dt * dt)
             } else {
                 0.0
             };
         });
         mf.rhs = rhs;
-        // Warm start, inactive particles at 0. Under density invariance from half the last
-        // pressure (IISPH's choice): more of it saves Jacobi sweeps on the dam break (0.8: 0.6
-        // times as many) but from 0.65 on, the settled hydrostatic column starts to pump: the
-        // bottom pressure swings by ±10 % ρgH from step to step.
-        let warm_start: Real = match self.params.source {
-            Source::DensityInvariance => 0.5,
-            // The mixed source does not pump (its density share is small): the whole last
-            // pressure, so that a settled column needs only the step's change. Hydrostatic tank
-            // (l0 0.02 m, 2 s), conjugate gradient at 1e-4: 6.4 products per step against 16.4
-            // from half of it.
-            Source::Mixed { .. } => 1.0,
-        };
+        // Warm start; inactive particles at 0 (or their prescribed pressure).
         for (i, (p, &active)) in pressure.iter_mut().zip(&mf.active).enumerate() {
             *p = if active { warm_start * p.max(0.0) } else { input.prescribed_at(i).unwrap_or(0.0) };
         }
@@ -843,7 +838,7 @@ impl PressureSolver for SemiImplicit {
     fn heap_bytes(&self) -> usize {
         let real = std::mem::size_of::<Real>();
         let a = &self.assembly;
-        let assembly = (a.unknown_of.capacity() + a.particle_of.capacity()) * 4
+        let assembly = (a.unknown_of.capacity() + a.particle_of.capacity()) * std::mem::size_of::<u32>()
             + a.triplets.capacity() * std::mem::size_of::<Triplet<usize, usize, Real>>()
             + a.rhs.capacity() * real
             + a.free_surface.capacity();
@@ -861,7 +856,7 @@ impl MatrixFree {
             .blocks
             .iter()
             .map(|b| {
-                (b.start.capacity() + b.movable.capacity()) * 4
+                (b.start.capacity() + b.movable.capacity()) * std::mem::size_of::<u32>()
                     + (b.pairs.capacity() + b.dummies.capacity()) * std::mem::size_of::<Pair>()
             })
             .sum();

@@ -653,7 +653,6 @@ impl Simulation {
 
     pub(super) fn gather_stats_with(&mut self, gravity: Vec2) -> StepStats {
         let volume = self.particle_volume();
-
         // Along a periodic x, gravity's work is accumulated instead (`periodic_work`).
         let gravity = if self.params.periodic_x { Vec2::new(0.0, gravity.y) } else { gravity };
         StepStats::gather(

@@ -76,6 +76,32 @@ pub enum ConsistentIteration {
     /// near-constant pressure mode of a closed channel (Bingham Poiseuille velocity error 6.6 %
     /// against 1.6 %), while the dam-break front speed improves (0.13 % against 2.0 %).
     ConjugateGradient,
+    /// MPRGP (modified proportioning with reduced gradient projections, Dostál & Schöberl 2005):
+    /// conjugate gradient on the rows that carry pressure, for the bound p ≥ 0 as a whole. A step
+    /// that would make a pressure negative stops at the bound and is followed by one projected
+    /// gradient step (which may release several rows at once); rows at p = 0 that the residual
+    /// wants compressed are brought back by proportioning steps when their share of the gradient
+    /// grows. The active set is thus found inside the iteration rather than by restarts, so that
+    /// the gradient never solves for tension it then clamps. Jacobi-scaled (the bound is kept
+    /// by diagonal scaling), at most two products with the matrix per iteration.
+    ///
+    /// Measured: on a lattice block half compressed, half expanded, 82 products against 791
+    /// Jacobi sweeps to the same complementary solution; on the landslide (l0 0.015 m, to 0.1 s,
+    /// mixed source, tolerance 1e-5) 12.7 products per step (Jacobi 77); on the dam break
+    /// (l0 0.02 m, mixed source, 1e-5) it runs to 1 s where the restarted conjugate gradient
+    /// stalls at its limit and lets a particle through the floor at step 15, but at 147 products
+    /// per step (Jacobi 119): the free surface's many rows at p ≈ 0 make nearly every step an
+    /// expansion. Not the default: with the density-invariance source a converged solve pumps,
+    /// by this iteration as by the conjugate gradient (quick validation: hydrostatic
+    /// bottom-pressure noise 26 % of ρgH against Jacobi's 0.13 %, Bingham Poiseuille velocity
+    /// error 6.8 % against 1.6 %), and the mixed source that does not pump slows the dam-break
+    /// front (speed error 5.8 % against 2.0 %, Lobovsky surge arrival 12.7 % late against 2.9 %).
+    ///
+    /// # References
+    /// Dostál, Z., Schöberl, J. (2005). Minimizing quadratic functions subject to bound
+    /// constraints with the rate of convergence and finite termination. Computational
+    /// Optimization and Applications 30, 23–43. doi:10.1007/s10589-005-4557-7
+    Proportioning,
 }
 
 impl Default for System {
@@ -396,6 +422,8 @@ struct MatrixFree {
     /// and the rows it iterates on.
     cg: [Vec<Real>; 4],
     in_set: Vec<bool>,
+    /// √diag on the active rows (0 elsewhere): MPRGP's scaling.
+    scale: Vec<Real>,
     /// Fixed-chunk partial sums of two quantities at once.
     partial_pairs: Vec<(Real, Real)>,
 }
@@ -627,8 +655,20 @@ impl SemiImplicit {
         const RELAXATION: Real = 0.5;
         let (to_density, n_active) = self.set_up_consistent(input, pressure);
         let mf = &mut self.matrix_free;
-        if iteration == ConsistentIteration::ConjugateGradient {
-            return mf.conjugate_gradient(input, pressure, density_tolerance, max_iterations, to_density / n_active);
+        match iteration {
+            ConsistentIteration::ConjugateGradient => {
+                return mf.conjugate_gradient(
+                    input,
+                    pressure,
+                    density_tolerance,
+                    max_iterations,
+                    to_density / n_active,
+                );
+            }
+            ConsistentIteration::Proportioning => {
+                return mf.proportioning(input, pressure, density_tolerance, max_iterations, to_density / n_active);
+            }
+            ConsistentIteration::Jacobi => {}
         }
         let mut sweeps = 0;
         let mut error = Real::INFINITY;
@@ -753,6 +793,200 @@ impl MatrixFree {
     }
 }
 
+impl MatrixFree {
+    /// `out = S⁻¹ A S⁻¹ v` on the active rows (S = √diag), `scratch` holding `S⁻¹ v`.
+    fn scaled_product(&mut self, input: &PressureInput<'_>, v: &[Real], scratch: &mut [Real], out: &mut [Real]) {
+        let scale = std::mem::take(&mut self.scale);
+        scratch
+            .par_iter_mut()
+            .zip(v.par_iter())
+            .zip(scale.par_iter())
+            .with_min_len(ROWS_PER_BLOCK)
+            .for_each(|((t, v), s)| *t = if *s > 0.0 { v / s } else { 0.0 });
+        let active = std::mem::take(&mut self.active);
+        self.product(input, scratch, &active, out);
+        out.par_iter_mut().zip(scale.par_iter()).with_min_len(ROWS_PER_BLOCK).for_each(|(o, s)| {
+            if *s > 0.0 {
+                *o /= s;
+            }
+        });
+        self.active = active;
+        self.scale = scale;
+    }
+
+    /// The gradient `g = S⁻¹ (A x − b)` on the active rows at the pressure `x` (prescribed
+    /// values included), in `g`; `q` is scratch.
+    fn scaled_gradient(&mut self, input: &PressureInput<'_>, pressure: &[Real], g: &mut [Real], q: &mut [Real]) {
+        let active = std::mem::take(&mut self.active);
+        self.product(input, pressure, &active, q);
+        let (rhs, scale) = (&self.rhs, &self.scale);
+        g.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(k, g)| {
+            *g = if active[k] { (q[k] - rhs[k]) / scale[k] } else { 0.0 };
+        });
+        self.active = active;
+    }
+
+    /// The consistent system by MPRGP (see [`ConsistentIteration::Proportioning`]), once set up;
+    /// `to_error` turns a summed residual into a mean density error. Returns (products with the
+    /// matrix, mean density error).
+    ///
+    /// In the scaled unknowns y = S p the problem is: minimise ½ yᵀÃy − b̃ᵀy with y ≥ 0,
+    /// Ã = S⁻¹AS⁻¹. The free gradient φ is g where y > 0; the chopped gradient β is min(g, 0)
+    /// where y = 0 (rows the residual wants compressed). The density error is the summed
+    /// unscaled residual |S(φ + β)|, the measure of the Jacobi sweeps.
+    fn proportioning(
+        &mut self,
+        input: &PressureInput<'_>,
+        pressure: &mut [Real],
+        density_tolerance: Real,
+        max_iterations: usize,
+        to_error: Real,
+    ) -> (usize, Real) {
+        // Γ = 1 (Dostál's usual choice); the projected step ᾱ = 0.5 is the relaxation that
+        // keeps the Jacobi sweeps stable, so it is below 2 / ‖Ã‖ on our systems.
+        const PROPORTION: Real = 1.0;
+        const PROJECTED_STEP: Real = 0.5;
+        let n = input.kind.len();
+        let b = ROWS_PER_BLOCK;
+        let [mut g, mut scratch, mut direction, mut q] = std::mem::take(&mut self.cg);
+        let mut partial = std::mem::take(&mut self.partial_error);
+        let mut pairs = std::mem::take(&mut self.partial_pairs);
+        for v in [&mut g, &mut scratch, &mut direction, &mut q] {
+            v.resize(n, 0.0);
+        }
+        pairs.resize(n.div_ceil(b), (0.0, 0.0));
+        let mut scale = std::mem::take(&mut self.scale);
+        scale.clear();
+        scale.extend(self.diag.iter().zip(&self.active).map(|(&d, &a)| if a { d.sqrt() } else { 0.0 }));
+        self.scale = scale;
+
+        // The free and chopped parts of g at x, and (summed unscaled residual, |β|², |φ|²).
+        let measure =
+            |g: &[Real], x: &[Real], scale: &[Real], pairs: &mut Vec<(Real, Real)>, partial: &mut Vec<Real>| {
+                let err_beta: (Real, Real) = {
+                    pairs.par_iter_mut().enumerate().for_each(|(c, out)| {
+                        let (mut error, mut beta2) = (0.0, 0.0);
+                        for k in c * b..((c + 1) * b).min(n) {
+                            if scale[k] > 0.0 {
+                                if x[k] > 0.0 {
+                                    error += scale[k] * g[k].abs();
+                                } else if g[k] < 0.0 {
+                                    error += scale[k] * g[k].abs();
+                                    beta2 += g[k] * g[k];
+                                }
+                            }
+                        }
+                        *out = (error, beta2);
+                    });
+                    pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1))
+                };
+                let phi2 = chunked_sum(n, partial, |k| if scale[k] > 0.0 && x[k] > 0.0 { g[k] * g[k] } else { 0.0 });
+                (err_beta.0, err_beta.1, phi2)
+            };
+        let free =
+            |g: &[Real], x: &[Real], scale: &[Real], k: usize| if scale[k] > 0.0 && x[k] > 0.0 { g[k] } else { 0.0 };
+
+        self.scaled_gradient(input, pressure, &mut g, &mut q);
+        let mut products = 1;
+        let (mut sum, mut beta2, mut phi2) = measure(&g, pressure, &self.scale, &mut pairs, &mut partial);
+        // The direction starts as the free gradient.
+        let fill_free = |direction: &mut [Real], g: &[Real], x: &[Real], scale: &[Real]| {
+            direction.par_iter_mut().enumerate().with_min_len(b).for_each(|(k, d)| *d = free(g, x, scale, k));
+        };
+        fill_free(&mut direction, &g, pressure, &self.scale);
+        let error = loop {
+            let error = sum * to_error;
+            if error < density_tolerance || products >= max_iterations {
+                break error;
+            }
+            if beta2 <= PROPORTION * PROPORTION * phi2 {
+                // A conjugate gradient step on the free rows, as long as it stays feasible.
+                self.scaled_product(input, &direction, &mut scratch, &mut q);
+                products += 1;
+                let curvature = chunked_sum(n, &mut partial, |k| direction[k] * q[k]);
+                if curvature.is_nan() || curvature <= 0.0 {
+                    // No curvature left (round-off at convergence): stop where we are.
+                    break error;
+                }
+                let along = chunked_sum(n, &mut partial, |k| g[k] * direction[k]);
+                let step = along / curvature;
+                let scale = &self.scale;
+                // The largest feasible step: y − α d ≥ 0 where d > 0.
+                let feasible = pressure
+                    .par_iter()
+                    .zip(direction.par_iter())
+                    .zip(scale.par_iter())
+                    .with_min_len(b)
+                    .map(|((&x, &d), &s)| if s > 0.0 && d > 0.0 { s * x / d } else { Real::INFINITY })
+                    .reduce(|| Real::INFINITY, Real::min);
+                if step <= feasible {
+                    step_along(pressure, &direction, scale, &mut g, &q, step);
+                    (sum, beta2, phi2) = measure(&g, pressure, scale, &mut pairs, &mut partial);
+                    let x = &*pressure;
+                    let gamma = chunked_sum(n, &mut partial, |k| free(&g, x, scale, k) * q[k]) / curvature;
+                    direction
+                        .par_iter_mut()
+                        .enumerate()
+                        .with_min_len(b)
+                        .for_each(|(k, d)| *d = free(&g, x, scale, k) - gamma * *d);
+                } else {
+                    // Expansion: to the bound, then one projected gradient step, and restart
+                    // the conjugate directions from the new free set.
+                    g.par_iter_mut().zip(q.par_iter()).with_min_len(b).for_each(|(g, &q)| *g -= feasible * q);
+                    let gr = &g;
+                    pressure.par_iter_mut().enumerate().with_min_len(b).for_each(|(k, x)| {
+                        let s = scale[k];
+                        if s > 0.0 {
+                            let y = (s * *x - feasible * direction[k]).max(0.0);
+                            let phi = if y > 0.0 { gr[k] } else { 0.0 };
+                            *x = (y - PROJECTED_STEP * phi).max(0.0) / s;
+                        }
+                    });
+                    self.scaled_gradient(input, pressure, &mut g, &mut q);
+                    products += 1;
+                    (sum, beta2, phi2) = measure(&g, pressure, &self.scale, &mut pairs, &mut partial);
+                    fill_free(&mut direction, &g, pressure, &self.scale);
+                }
+            } else {
+                // Proportioning: release the chopped rows along β (they only gain pressure).
+                let x = &*pressure;
+                let scale = &self.scale;
+                direction.par_iter_mut().enumerate().with_min_len(b).for_each(|(k, d)| {
+                    *d = if scale[k] > 0.0 && x[k] <= 0.0 && g[k] < 0.0 { g[k] } else { 0.0 };
+                });
+                self.scaled_product(input, &direction, &mut scratch, &mut q);
+                products += 1;
+                let curvature = chunked_sum(n, &mut partial, |k| direction[k] * q[k]);
+                if curvature.is_nan() || curvature <= 0.0 {
+                    break error;
+                }
+                let step = beta2 / curvature;
+                let scale = &self.scale;
+                step_along(pressure, &direction, scale, &mut g, &q, step);
+                (sum, beta2, phi2) = measure(&g, pressure, scale, &mut pairs, &mut partial);
+                fill_free(&mut direction, &g, pressure, scale);
+            }
+        };
+        self.cg = [g, scratch, direction, q];
+        self.partial_error = partial;
+        self.partial_pairs = pairs;
+        (products, error)
+    }
+}
+
+/// `y −= step · direction` in the scaled unknowns y = S p (kept ≥ 0 against round-off) and the
+/// gradient's matching change `g −= step · q`, q being Ã applied to the direction.
+fn step_along(pressure: &mut [Real], direction: &[Real], scale: &[Real], g: &mut [Real], q: &[Real], step: Real) {
+    pressure.par_iter_mut().zip(direction.par_iter()).zip(scale.par_iter()).with_min_len(ROWS_PER_BLOCK).for_each(
+        |((x, &d), &s)| {
+            if s > 0.0 {
+                *x = (*x - step * d / s).max(0.0);
+            }
+        },
+    );
+    g.par_iter_mut().zip(q.par_iter()).with_min_len(ROWS_PER_BLOCK).for_each(|(g, &q)| *g -= step * q);
+}
+
 impl PressureSolver for SemiImplicit {
     fn solve(&mut self, input: &PressureInput<'_>, pressure: &mut [Real]) -> Result<PressureReport, PressureError> {
         if let System::Consistent { density_tolerance, max_iterations, iteration } = self.params.system {
@@ -863,7 +1097,8 @@ impl MatrixFree {
         pairs
             + self.active.capacity()
             + self.in_set.capacity()
-            + (self.diag.capacity() + self.rhs.capacity() + self.partial_error.capacity()) * real
+            + (self.diag.capacity() + self.rhs.capacity() + self.partial_error.capacity() + self.scale.capacity())
+                * real
             + self.displacement.capacity() * std::mem::size_of::<Vec2>()
             + self.cg.iter().map(|v| v.capacity() * real).sum::<usize>()
             + self.partial_pairs.capacity() * 2 * real

@@ -231,8 +231,9 @@ fn the_consistent_system_gives_pressure_rising_with_depth_and_meets_its_toleranc
     let mut solutions = Vec::new();
     // Each method at the usual tolerance, then the conjugate gradient far past it (the converged
     // solution both approach).
-    let (jacobi, cg) = (ConsistentIteration::Jacobi, ConsistentIteration::ConjugateGradient);
-    for (iteration, tolerance) in [(jacobi, 1e-5), (cg, 1e-5), (cg, 1e-9)] {
+    let (jacobi, cg, proportioning) =
+        (ConsistentIteration::Jacobi, ConsistentIteration::ConjugateGradient, ConsistentIteration::Proportioning);
+    for (iteration, tolerance) in [(jacobi, 1e-5), (cg, 1e-5), (proportioning, 1e-5), (cg, 1e-9)] {
         let params = PpeParams {
             system: System::Consistent { density_tolerance: tolerance, max_iterations: 50000, iteration },
             ..PpeParams::default()
@@ -259,10 +260,54 @@ fn the_consistent_system_gives_pressure_rising_with_depth_and_meets_its_toleranc
     // At the same tolerance the conjugate gradient is the closer to the converged solution
     // (measured: bottom pair 1543 and Jacobi's 1492 against 1535 Pa, 0.6 % and 2.8 % off) and
     // takes fewer products with the matrix (36) than Jacobi takes sweeps (133).
-    let ((jacobi_products, jacobi), (cg_products, cg), (_, converged)) = (&solutions[0], &solutions[1], &solutions[2]);
+    // So does MPRGP, which here never meets the bound: measured 20 products, 0.09 % off.
+    let ((jacobi_products, jacobi), (cg_products, cg), (mprgp_products, mprgp), (_, converged)) =
+        (&solutions[0], &solutions[1], &solutions[2], &solutions[3]);
     let off = |v: &[Real]| v.iter().zip(converged).map(|(a, b)| (a - b).abs()).fold(0.0, Real::max) / converged[0];
     assert!(off(cg) <= 0.01 && off(cg) < off(jacobi), "CG {cg:?}, Jacobi {jacobi:?}, converged {converged:?}");
     assert!(cg_products < jacobi_products, "CG {cg_products} products, Jacobi {jacobi_products} sweeps");
+    assert!(off(mprgp) <= 0.01, "MPRGP {mprgp:?}, converged {converged:?}");
+    assert!(mprgp_products < jacobi_products, "MPRGP {mprgp_products} products, Jacobi {jacobi_products} sweeps");
+}
+
+#[test]
+fn mprgp_finds_where_the_fluid_carries_no_pressure() {
+    // The block's lower half compressed and its upper half expanded: the unconstrained solution
+    // would pull the upper half together with tension. With p ≥ 0 the upper rows carry none and
+    // the lower ones a pressure that only the bound shapes, so the projected Jacobi sweeps far
+    // past convergence are the reference; MPRGP must reach the same complementary solution.
+    let (nx, ny) = (24, 16);
+    let (s, mut n) = smooth_block(nx, ny);
+    let top = (ny + 2) as Real * L0;
+    for (k, x) in s.positions.iter().enumerate() {
+        if s.kind[k] == Kind::Fluid {
+            n[k] *= 1.0 + 1e-3 * (0.5 * top - x.y) / top;
+        }
+    }
+    let velocity = vec![Vec2::zeros(); n.len()];
+    let density = vec![1000.0; n.len()];
+    let input = input(&s, &n, &velocity, &density, 1e-3);
+    let solve = |iteration, tolerance| {
+        let params = PpeParams {
+            system: System::Consistent { density_tolerance: tolerance, max_iterations: 200_000, iteration },
+            ..PpeParams::default()
+        };
+        let mut p = vec![0.0; n.len()];
+        let report = SemiImplicit::new(params).solve(&input, &mut p).unwrap();
+        assert!(report.relative_residual < tolerance, "{iteration:?}: {report:?}");
+        (p, report.iterations)
+    };
+    let (reference, sweeps) = solve(ConsistentIteration::Jacobi, 1e-10);
+    let (p, products) = solve(ConsistentIteration::Proportioning, 1e-10);
+    let fluid: Vec<usize> = (0..n.len()).filter(|&k| s.kind[k] == Kind::Fluid).collect();
+    let max = fluid.iter().map(|&k| reference[k]).fold(0.0, Real::max);
+    let unloaded = fluid.iter().filter(|&&k| reference[k] == 0.0).count();
+    assert!(max > 0.0 && unloaded > fluid.len() / 4, "the bound must matter: {unloaded} of {} rows at 0", fluid.len());
+    let off = fluid.iter().map(|&k| (p[k] - reference[k]).abs()).fold(0.0, Real::max) / max;
+    // Measured: 158 of 384 rows unloaded; 82 products against 791 sweeps, 5e-6 of the peak off.
+    assert!(off < 1e-3, "MPRGP is {off} of the peak pressure from the reference");
+    assert!(p.iter().all(|&v| v >= 0.0));
+    assert!(products < sweeps, "MPRGP {products} products, Jacobi {sweeps} sweeps");
 }
 
 #[test]

@@ -468,6 +468,13 @@ impl MatrixFree {
                 for (k, d) in diag.iter_mut().enumerate() {
                     let i = b * ROWS_PER_BLOCK + k;
                     block.start.push(block.pairs.len() as u32);
+                    // A dummy particle has no row (its pressure is not solved for) and no
+                    // displacement, and no other row reads its pairs: none are cached.
+                    if input.kind[i] == Kind::Dummy {
+                        block.movable.push(block.pairs.len() as u32);
+                        *d = 0.0;
+                        continue;
+                    }
                     block.dummies.clear();
                     let xi = s.positions[i];
                     let (mut self_term, mut sum) = (Vec2::zeros(), 0.0);
@@ -498,11 +505,7 @@ impl MatrixFree {
                     // turned that into 12 kPa under our test channel's inlet within two steps.
                     // It gets no row (p = 0).
                     let weak = input.kind[i] == Kind::Wall && moving_boundary && !fluid_near;
-                    *d = if input.kind[i] == Kind::Dummy || weak {
-                        0.0
-                    } else {
-                        w_inv(i) * self_term.norm_squared() + sum
-                    };
+                    *d = if weak { 0.0 } else { w_inv(i) * self_term.norm_squared() + sum };
                 }
                 block.start.push(block.pairs.len() as u32);
             },

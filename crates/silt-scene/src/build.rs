@@ -8,7 +8,7 @@ use silt_geometry::{Lattice, Layer, sample_boundary, sample_fluid};
 use silt_math::vec2;
 use silt_operators::Reference;
 use silt_particles::{BodyId, Kind, NewParticle, Particles, PhaseId};
-use silt_pressure::{Method, PpeParams, PressureScheme};
+use silt_pressure::{Method, PressureScheme};
 use silt_rheology::Rheology;
 use std::collections::HashSet;
 
@@ -164,7 +164,7 @@ impl Scene {
     }
 
     /// A copy whose pressure method is `method`, for running one scene under both. Switching to
-    /// PPE uses the default `PpeParams`, keeps artificial viscosity with the WC sound speed as
+    /// PPE uses the scene's `ppe` parameters (default `PpeParams::default()`), keeps artificial viscosity with the WC sound speed as
     /// its signal speed (the same numerical dissipation under both methods) and, unless the
     /// scene sets `max_dt`, caps Δt at `flow_cfl · l0 / |u|max` with the flow speed the WC
     /// parameters expected; switching to WC needs the scene's own weakly compressible
@@ -190,7 +190,8 @@ impl Scene {
                     time_step.max_dt = Some(time_step.flow_cfl * self.particle_spacing / expected_speed);
                 }
                 Ok(Scene {
-                    pressure: PressureScheme::Implicit(PpeParams::default()),
+                    pressure: PressureScheme::Implicit(self.ppe.unwrap_or_default()),
+                    ppe: None,
                     physics,
                     time_step,
                     ..self.clone()

@@ -8,7 +8,7 @@ use silt_coupling::{
 };
 use silt_geometry::{Body, Point, Section, Shape};
 use silt_operators::Kernel;
-use silt_pressure::{PressureScheme, SoundSpeed};
+use silt_pressure::{PpeParams, PressureScheme, SoundSpeed};
 use silt_rheology::{Material, Smagorinsky};
 
 /// Version of the scene format this build reads.
@@ -48,6 +48,11 @@ pub struct Scene {
     pub open_boundaries: Vec<OpenBoundarySpec>,
     /// Pressure method and its parameters.
     pub pressure: PressureScheme,
+    /// The semi-implicit parameters a scene written for WC runs with when it is switched to PPE
+    /// (`--pressure ppe`, the validation's PPE run); default `PpeParams::default()`. For a
+    /// scene whose `pressure` is `Implicit` they are given there instead.
+    #[serde(default)]
+    pub ppe: Option<PpeParams>,
     /// Relaxation factor α ∈ [0, 1] of the fractional step (default 1).
     #[serde(default = "default_relaxation")]
     pub relaxation: f64,
@@ -809,29 +814,17 @@ impl Scene {
                 }
             }
             PressureScheme::Implicit(p) => {
-                if !(p.free_surface_threshold > 0.5 && p.free_surface_threshold < 1.0) {
+                check_ppe(&p, "pressure", out);
+                if self.ppe.is_some() {
                     out.push(Invalid::new(
-                        "pressure.free_surface_threshold",
-                        format!("β must lie in (0.5, 1) (got {}); 0.97 is usual", p.free_surface_threshold),
+                        "ppe",
+                        "the scene's pressure is already Implicit: give the PPE parameters there and leave `ppe` out",
                     ));
-                }
-                if !(p.free_surface_asymmetry > 0.0 && p.free_surface_asymmetry.is_finite()) {
-                    out.push(Invalid::new("pressure.free_surface_asymmetry", "must be > 0 (0.2 is usual)"));
-                }
-                if let silt_pressure::LinearSolver::ConjugateGradient { rel_tolerance, max_iterations } = p.solver
-                    && (!(rel_tolerance > 0.0 && rel_tolerance < 1.0) || max_iterations == 0)
-                {
-                    out.push(Invalid::new(
-                        "pressure.solver",
-                        "conjugate gradient needs 0 < rel_tolerance < 1 and max_iterations ≥ 1",
-                    ));
-                }
-                if let silt_pressure::Source::Mixed { density_weight } = p.source
-                    && !(0.0..=1.0).contains(&density_weight)
-                {
-                    out.push(Invalid::new("pressure.source", "density_weight must lie in [0, 1]"));
                 }
             }
+        }
+        if let (Some(p), PressureScheme::WeaklyCompressible(_)) = (&self.ppe, &self.pressure) {
+            check_ppe(p, "ppe", out);
         }
         if let FrictionPressureChoice::Effective { pore_fluid } = &self.physics.friction_pressure
             && !self.fluids.iter().any(|f| &f.name == pore_fluid)
@@ -1038,5 +1031,31 @@ impl Scene {
                 _ => {}
             }
         }
+    }
+}
+
+/// The checks of semi-implicit parameters given under `field`.
+fn check_ppe(p: &PpeParams, field: &str, out: &mut Vec<Invalid>) {
+    if !(p.free_surface_threshold > 0.5 && p.free_surface_threshold < 1.0) {
+        out.push(Invalid::new(
+            format!("{field}.free_surface_threshold"),
+            format!("β must lie in (0.5, 1) (got {}); 0.97 is usual", p.free_surface_threshold),
+        ));
+    }
+    if !(p.free_surface_asymmetry > 0.0 && p.free_surface_asymmetry.is_finite()) {
+        out.push(Invalid::new(format!("{field}.free_surface_asymmetry"), "must be > 0 (0.2 is usual)"));
+    }
+    if let silt_pressure::LinearSolver::ConjugateGradient { rel_tolerance, max_iterations } = p.solver
+        && (!(rel_tolerance > 0.0 && rel_tolerance < 1.0) || max_iterations == 0)
+    {
+        out.push(Invalid::new(
+            format!("{field}.solver"),
+            "conjugate gradient needs 0 < rel_tolerance < 1 and max_iterations ≥ 1",
+        ));
+    }
+    if let silt_pressure::Source::Mixed { density_weight } = p.source
+        && !(0.0..=1.0).contains(&density_weight)
+    {
+        out.push(Invalid::new(format!("{field}.source"), "density_weight must lie in [0, 1]"));
     }
 }

@@ -65,9 +65,10 @@ fn allocations(case: &str, method: Method, spacing: f64, warm_up: usize, steps: 
 
 #[test]
 fn steps_allocate_nothing_once_warm() {
-    // The tank at rest (a settled neighbour list) and the dam break (particles changing cells
-    // and neighbours every step), each pressure method, on one and two threads.
-    for (case, spacing) in [("hydrostatic.ron", 0.05), ("dam_break.ron", 0.05)] {
+    // The tank at rest (a settled neighbour list), the dam break (particles changing cells
+    // and neighbours every step) and the landslide (two phases, μ(I), and under PPE its own
+    // MPRGP solve), each pressure method, on one and two threads.
+    for (case, spacing) in [("hydrostatic.ron", 0.05), ("dam_break.ron", 0.05), ("submarine_landslide.ron", 0.05)] {
         for method in Method::ALL {
             for threads in [1, 2] {
                 let count = allocations(case, method, spacing, 60, 40, threads);

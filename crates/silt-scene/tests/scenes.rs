@@ -133,3 +133,28 @@ fn switching_to_ppe_picks_its_gradient_and_keeps_artificial_viscosity() {
     assert!(ppe.with_pressure_method(Method::Wc).is_err(), "a PPE scene has no sound speed to switch back with");
     assert_eq!("sph".parse::<Method>().unwrap_err().to_string(), "unknown pressure method `sph`: use `wc` or `ppe`");
 }
+
+#[test]
+fn a_wc_scene_gives_the_parameters_it_runs_with_under_ppe() {
+    use silt_pressure::{ConsistentIteration, PressureScheme, Source, System};
+    // The landslide's own: MPRGP on the mixed source.
+    let scene = load(&root().join("cases/submarine_landslide.ron")).unwrap();
+    let PressureScheme::Implicit(p) = scene.with_pressure_method(Method::Ppe).unwrap().pressure else {
+        panic!("switched to PPE")
+    };
+    assert_eq!(p.source, Source::Mixed { density_weight: 0.05 });
+    assert!(matches!(p.system, System::Consistent { iteration: ConsistentIteration::Proportioning, .. }));
+    // Without them, the defaults.
+    let dam_break = load(&root().join("cases/dam_break.ron")).unwrap();
+    let PressureScheme::Implicit(p) = dam_break.with_pressure_method(Method::Ppe).unwrap().pressure else {
+        panic!("switched to PPE")
+    };
+    assert_eq!(p, silt_pressure::PpeParams::default());
+    // A scene that is already PPE gives them in `pressure`: `ppe` beside it is refused, by name.
+    let text = std::fs::read_to_string(root().join("cases/submarine_landslide.ron"))
+        .unwrap()
+        .replace("pressure: WeaklyCompressible(sound_speed: FromMaxSpeed(5.6)),", "pressure: Implicit(),");
+    let e = parse_err(&text);
+    assert_eq!(e.field.as_deref(), Some("ppe"), "{e}");
+    assert!(e.message.contains("already Implicit"), "{}", e.message);
+}

@@ -96,6 +96,9 @@ pub enum ConsistentIteration {
     /// bottom-pressure noise 26 % of ρgH against Jacobi's 0.13 %, Bingham Poiseuille velocity
     /// error 6.8 % against 1.6 %), and the mixed source that does not pump slows the dam-break
     /// front (speed error 5.8 % against 2.0 %, Lobovsky surge arrival 12.7 % late against 2.9 %).
+    /// The landslide and jet-scour cases, deep still water with no dry front, run it with the
+    /// mixed source under PPE (their scenes' `ppe`): 20 to 30 products per step where Jacobi
+    /// takes 100 to 200 sweeps.
     ///
     /// # References
     /// Dostál, Z., Schöberl, J. (2005). Minimizing quadratic functions subject to bound

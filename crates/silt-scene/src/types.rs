@@ -1036,6 +1036,16 @@ impl Scene {
 
 /// The checks of semi-implicit parameters given under `field`.
 fn check_ppe(p: &PpeParams, field: &str, out: &mut Vec<Invalid>) {
+    if let silt_pressure::System::Consistent { density_tolerance, max_iterations, .. } = p.system
+        && (!(density_tolerance > 0.0 && density_tolerance < 1.0) || max_iterations == 0)
+    {
+        out.push(Invalid::new(
+            format!("{field}.system"),
+            format!(
+                "the consistent system needs 0 < density_tolerance < 1 and max_iterations ≥ 1 (got {density_tolerance} and {max_iterations}); 1e-4 and 200 are the defaults"
+            ),
+        ));
+    }
     if !(p.free_surface_threshold > 0.5 && p.free_surface_threshold < 1.0) {
         out.push(Invalid::new(
             format!("{field}.free_surface_threshold"),

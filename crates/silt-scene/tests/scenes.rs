@@ -157,4 +157,11 @@ fn a_wc_scene_gives_the_parameters_it_runs_with_under_ppe() {
     let e = parse_err(&text);
     assert_eq!(e.field.as_deref(), Some("ppe"), "{e}");
     assert!(e.message.contains("already Implicit"), "{}", e.message);
+    // Its values are checked as `pressure`'s are, under its own name.
+    let text = std::fs::read_to_string(root().join("cases/submarine_landslide.ron"))
+        .unwrap()
+        .replace("density_tolerance: 1.0e-5, max_iterations: 200", "density_tolerance: 0.0, max_iterations: 200");
+    let e = parse_err(&text);
+    assert_eq!(e.field.as_deref(), Some("ppe.system"), "{e}");
+    assert!(e.message.contains("0 < density_tolerance < 1"), "{}", e.message);
 }

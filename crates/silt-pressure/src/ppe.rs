@@ -866,28 +866,29 @@ impl MatrixFree {
         scale.extend(self.diag.iter().zip(&self.active).map(|(&d, &a)| if a { d.sqrt() } else { 0.0 }));
         self.scale = scale;
 
-        // The free and chopped parts of g at x, and (summed unscaled residual, |β|², |φ|²).
+        // (summed unscaled residual, |β|², |φ|²) at x in one pass, in fixed chunks: the
+        // residual where the fluid carries pressure or is still compressed, the chopped
+        // gradient β (rows at p = 0 the residual wants compressed) and the free gradient φ.
         let measure =
             |g: &[Real], x: &[Real], scale: &[Real], pairs: &mut Vec<(Real, Real)>, partial: &mut Vec<Real>| {
-                let err_beta: (Real, Real) = {
-                    pairs.par_iter_mut().enumerate().for_each(|(c, out)| {
-                        let (mut error, mut beta2) = (0.0, 0.0);
-                        for k in c * b..((c + 1) * b).min(n) {
-                            if scale[k] > 0.0 {
-                                if x[k] > 0.0 {
-                                    error += scale[k] * g[k].abs();
-                                } else if g[k] < 0.0 {
-                                    error += scale[k] * g[k].abs();
-                                    beta2 += g[k] * g[k];
-                                }
+                partial.resize(pairs.len(), 0.0);
+                pairs.par_iter_mut().zip(partial.par_iter_mut()).enumerate().for_each(|(c, (out, phi2))| {
+                    let (mut error, mut beta2) = (0.0, 0.0);
+                    *phi2 = 0.0;
+                    for k in c * b..((c + 1) * b).min(n) {
+                        if scale[k] > 0.0 && (x[k] > 0.0 || g[k] < 0.0) {
+                            error += scale[k] * g[k].abs();
+                            if x[k] > 0.0 {
+                                *phi2 += g[k] * g[k];
+                            } else {
+                                beta2 += g[k] * g[k];
                             }
                         }
-                        *out = (error, beta2);
-                    });
-                    pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1))
-                };
-                let phi2 = chunked_sum(n, partial, |k| if scale[k] > 0.0 && x[k] > 0.0 { g[k] * g[k] } else { 0.0 });
-                (err_beta.0, err_beta.1, phi2)
+                    }
+                    *out = (error, beta2);
+                });
+                let (error, beta2) = pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1));
+                (error, beta2, partial.iter().sum::<Real>())
             };
         let free =
             |g: &[Real], x: &[Real], scale: &[Real], k: usize| if scale[k] > 0.0 && x[k] > 0.0 { g[k] } else { 0.0 };
@@ -1107,6 +1108,6 @@ impl MatrixFree {
                 * real
             + self.displacement.capacity() * std::mem::size_of::<Vec2>()
             + self.cg.iter().map(|v| v.capacity() * real).sum::<usize>()
-            + self.partial_pairs.capacity() * 2 * real
+            + self.partial_pairs.capacity() * std::mem::size_of::<(Real, Real)>()
     }
 }

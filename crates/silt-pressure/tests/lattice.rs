@@ -212,18 +212,38 @@ fn row_and_pair_means(s: &Setup, p: &[Real], ny: usize, x_lo: Real, x_hi: Real) 
     (rows, pairs)
 }
 
+/// A resting block whose fluid is compressed by `1e-3 (y_neutral − y)/top` of n, `y_neutral`
+/// being `neutral` of the height `top` above the lattice origin: compressed below, expanded
+/// above (none above when `neutral` is 1).
+fn compressed_block(nx: usize, ny: usize, neutral: Real) -> (Setup, Vec<Real>) {
+    let (s, mut n) = smooth_block(nx, ny);
+    let top = (ny + 2) as Real * L0;
+    for (k, x) in s.positions.iter().enumerate() {
+        if s.kind[k] == Kind::Fluid {
+            n[k] *= 1.0 + 1e-3 * (neutral * top - x.y) / top;
+        }
+    }
+    (s, n)
+}
+
+/// The consistent system solved from p = 0 by `iteration` to `tolerance`, which it must meet.
+fn solve_consistent(input: &PressureInput<'_>, iteration: ConsistentIteration, tolerance: Real) -> (Vec<Real>, usize) {
+    let params = PpeParams {
+        system: System::Consistent { density_tolerance: tolerance, max_iterations: 200_000, iteration },
+        ..PpeParams::default()
+    };
+    let mut p = vec![0.0; input.kind.len()];
+    let report = SemiImplicit::new(params).solve(input, &mut p).unwrap();
+    assert!(report.relative_residual < tolerance, "{iteration:?}: {report:?}");
+    (p, report.iterations)
+}
+
 #[test]
 fn the_consistent_system_gives_pressure_rising_with_depth_and_meets_its_tolerance() {
     // A resting block on a wall, compressed in proportion to depth as a hydrostatic column is:
     // the pressure that undoes it must be non-negative and grow with depth.
     let (nx, ny) = (24, 16);
-    let (s, mut n) = smooth_block(nx, ny);
-    let top = (ny + 2) as Real * L0;
-    for (k, x) in s.positions.iter().enumerate() {
-        if s.kind[k] == Kind::Fluid {
-            n[k] *= 1.0 + 1e-3 * (top - x.y) / top;
-        }
-    }
+    let (s, n) = compressed_block(nx, ny, 1.0);
     let velocity = vec![Vec2::zeros(); n.len()];
     let density = vec![1000.0; n.len()];
     let dt = 1e-3;
@@ -234,14 +254,7 @@ fn the_consistent_system_gives_pressure_rising_with_depth_and_meets_its_toleranc
     let (jacobi, cg, proportioning) =
         (ConsistentIteration::Jacobi, ConsistentIteration::ConjugateGradient, ConsistentIteration::Proportioning);
     for (iteration, tolerance) in [(jacobi, 1e-5), (cg, 1e-5), (proportioning, 1e-5), (cg, 1e-9)] {
-        let params = PpeParams {
-            system: System::Consistent { density_tolerance: tolerance, max_iterations: 50000, iteration },
-            ..PpeParams::default()
-        };
-        let mut ppe = SemiImplicit::new(params);
-        let mut p = vec![0.0; n.len()];
-        let report = ppe.solve(&input, &mut p).unwrap();
-        assert!(report.relative_residual < tolerance, "{iteration:?}: {report:?}");
+        let (p, iterations) = solve_consistent(&input, iteration, tolerance);
         assert!(p.iter().all(|&v| v >= 0.0), "{iteration:?}");
         // Mean pressure of the fluid rows, away from the free side columns.
         let (rows, pairs) = row_and_pair_means(&s, &p, ny, 6.0 * L0, (nx - 3) as Real * L0);
@@ -255,18 +268,18 @@ fn the_consistent_system_gives_pressure_rising_with_depth_and_meets_its_toleranc
                 "{iteration:?}: pressure must fall towards the surface: pairs {pairs:?}, rows {rows:?}"
             );
         }
-        solutions.push((report.iterations, pairs));
+        solutions.push((iterations, pairs));
     }
     // At the same tolerance the conjugate gradient is the closer to the converged solution
     // (measured: bottom pair 1543 and Jacobi's 1492 against 1535 Pa, 0.6 % and 2.8 % off) and
     // takes fewer products with the matrix (36) than Jacobi takes sweeps (133).
-    // So does MPRGP, which here never meets the bound: measured 20 products, 0.09 % off.
+    // MPRGP, which here never meets the bound, is closer still: measured 20 products, 0.09 % off.
     let ((jacobi_products, jacobi), (cg_products, cg), (mprgp_products, mprgp), (_, converged)) =
         (&solutions[0], &solutions[1], &solutions[2], &solutions[3]);
     let off = |v: &[Real]| v.iter().zip(converged).map(|(a, b)| (a - b).abs()).fold(0.0, Real::max) / converged[0];
     assert!(off(cg) <= 0.01 && off(cg) < off(jacobi), "CG {cg:?}, Jacobi {jacobi:?}, converged {converged:?}");
     assert!(cg_products < jacobi_products, "CG {cg_products} products, Jacobi {jacobi_products} sweeps");
-    assert!(off(mprgp) <= 0.01, "MPRGP {mprgp:?}, converged {converged:?}");
+    assert!(off(mprgp) <= 0.005 && off(mprgp) < off(cg), "MPRGP {mprgp:?}, CG {cg:?}, converged {converged:?}");
     assert!(mprgp_products < jacobi_products, "MPRGP {mprgp_products} products, Jacobi {jacobi_products} sweeps");
 }
 
@@ -276,29 +289,12 @@ fn mprgp_finds_where_the_fluid_carries_no_pressure() {
     // would pull the upper half together with tension. With p ≥ 0 the upper rows carry none and
     // the lower ones a pressure that only the bound shapes, so the projected Jacobi sweeps far
     // past convergence are the reference; MPRGP must reach the same complementary solution.
-    let (nx, ny) = (24, 16);
-    let (s, mut n) = smooth_block(nx, ny);
-    let top = (ny + 2) as Real * L0;
-    for (k, x) in s.positions.iter().enumerate() {
-        if s.kind[k] == Kind::Fluid {
-            n[k] *= 1.0 + 1e-3 * (0.5 * top - x.y) / top;
-        }
-    }
+    let (s, n) = compressed_block(24, 16, 0.5);
     let velocity = vec![Vec2::zeros(); n.len()];
     let density = vec![1000.0; n.len()];
     let input = input(&s, &n, &velocity, &density, 1e-3);
-    let solve = |iteration, tolerance| {
-        let params = PpeParams {
-            system: System::Consistent { density_tolerance: tolerance, max_iterations: 200_000, iteration },
-            ..PpeParams::default()
-        };
-        let mut p = vec![0.0; n.len()];
-        let report = SemiImplicit::new(params).solve(&input, &mut p).unwrap();
-        assert!(report.relative_residual < tolerance, "{iteration:?}: {report:?}");
-        (p, report.iterations)
-    };
-    let (reference, sweeps) = solve(ConsistentIteration::Jacobi, 1e-10);
-    let (p, products) = solve(ConsistentIteration::Proportioning, 1e-10);
+    let (reference, sweeps) = solve_consistent(&input, ConsistentIteration::Jacobi, 1e-10);
+    let (p, products) = solve_consistent(&input, ConsistentIteration::Proportioning, 1e-10);
     let fluid: Vec<usize> = (0..n.len()).filter(|&k| s.kind[k] == Kind::Fluid).collect();
     let max = fluid.iter().map(|&k| reference[k]).fold(0.0, Real::max);
     let unloaded = fluid.iter().filter(|&&k| reference[k] == 0.0).count();

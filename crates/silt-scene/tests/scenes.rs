@@ -150,18 +150,21 @@ fn a_wc_scene_gives_the_parameters_it_runs_with_under_ppe() {
         panic!("switched to PPE")
     };
     assert_eq!(p, silt_pressure::PpeParams::default());
+    // The landslide with `from` replaced by `to` is refused at `field`, saying `why`.
+    let refused = |from: &str, to: &str, field: &str, why: &str| {
+        let text = std::fs::read_to_string(root().join("cases/submarine_landslide.ron")).unwrap();
+        assert!(text.contains(from), "{from}");
+        let e = parse_err(&text.replace(from, to));
+        assert_eq!(e.field.as_deref(), Some(field), "{e}");
+        assert!(e.message.contains(why), "{}", e.message);
+    };
     // A scene that is already PPE gives them in `pressure`: `ppe` beside it is refused, by name.
-    let text = std::fs::read_to_string(root().join("cases/submarine_landslide.ron"))
-        .unwrap()
-        .replace("pressure: WeaklyCompressible(sound_speed: FromMaxSpeed(5.6)),", "pressure: Implicit(),");
-    let e = parse_err(&text);
-    assert_eq!(e.field.as_deref(), Some("ppe"), "{e}");
-    assert!(e.message.contains("already Implicit"), "{}", e.message);
+    refused(
+        "pressure: WeaklyCompressible(sound_speed: FromMaxSpeed(5.6)),",
+        "pressure: Implicit(),",
+        "ppe",
+        "already Implicit",
+    );
     // Its values are checked as `pressure`'s are, under its own name.
-    let text = std::fs::read_to_string(root().join("cases/submarine_landslide.ron"))
-        .unwrap()
-        .replace("density_tolerance: 1.0e-5, max_iterations: 200", "density_tolerance: 0.0, max_iterations: 200");
-    let e = parse_err(&text);
-    assert_eq!(e.field.as_deref(), Some("ppe.system"), "{e}");
-    assert!(e.message.contains("0 < density_tolerance < 1"), "{}", e.message);
+    refused("density_tolerance: 1.0e-5", "density_tolerance: 0.0", "ppe.system", "0 < density_tolerance < 1");
 }

@@ -153,6 +153,9 @@ pub struct Params {
     pub turbulence: Option<Smagorinsky>,
     /// The pressure a pressure-dependent law (μ(I)) sees.
     pub friction_pressure: FrictionPressure,
+    /// The sediment's pore pressure and dilatancy, if on (needs the `SubmergedHydrostatic`
+    /// friction pressure).
+    pub pore_pressure: Option<crate::PoreSettings>,
     /// Explicit or implicit viscous term.
     pub viscous_solver: ViscousSolver,
     /// Time-step limits.
@@ -216,4 +219,7 @@ pub enum SetupError {
     /// The scene needs a physics module this build was compiled without.
     #[error("this build of Silt has the physics modules compiled out (feature `modules`), and the scene needs {0}")]
     ModuleCompiledOut(String),
+    /// The pore-pressure module cannot run as given.
+    #[error("pore pressure: {0}")]
+    PorePressure(String),
 }

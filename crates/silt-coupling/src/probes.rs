@@ -33,6 +33,13 @@ pub enum Probe {
         /// Point [m].
         point: (Real, Real),
     },
+    /// Excess pore pressure [Pa] at a point (a base sensor under a sediment): the
+    /// kernel-weighted mean of the sediment's excess pore pressure over the fluid particles
+    /// within `r_e` that carry one (0 where none is, or without the pore-pressure module).
+    PorePressure {
+        /// Point [m].
+        point: (Real, Real),
+    },
     /// Largest x of the centres of one phase's particles [m] (the front of a slide moving in
     /// +x), −∞ when the phase has none.
     PhaseFront {
@@ -66,6 +73,7 @@ impl Probe {
             Probe::ConnectedFront { .. } => format!("probe{index}_connected_front_m"),
             Probe::ColumnHeight { .. } => format!("probe{index}_column_height_m"),
             Probe::Pressure { .. } => format!("probe{index}_pressure_pa"),
+            Probe::PorePressure { .. } => format!("probe{index}_pore_pressure_pa"),
             Probe::WaterLevel { .. } => format!("probe{index}_water_level_m"),
             Probe::PhaseFront { phase } => format!("probe{index}_phase{phase}_front_m"),
             Probe::PhaseCount { phase } => format!("probe{index}_phase{phase}_count"),
@@ -102,6 +110,21 @@ impl Probe {
                     if r < w.influence_radius() && r > 0.0 {
                         let wi = w.weight(r);
                         sum_pw += wi * p.pressure[i];
+                        sum_w += wi;
+                    }
+                }
+                if sum_w > 0.0 { sum_pw / sum_w } else { 0.0 }
+            }
+            Probe::PorePressure { point } => {
+                let Some(sediment) = sim.pore_sediment_phase() else { return 0.0 };
+                let point = vec2(point.0, point.1);
+                let w = sim.weight();
+                let (mut sum_pw, mut sum_w) = (0.0, 0.0);
+                for i in fluid().filter(|&i| p.phase[i].0 == sediment) {
+                    let r = (p.position[i] - point).norm();
+                    if r < w.influence_radius() {
+                        let wi = w.weight(r);
+                        sum_pw += wi * p.pore_pressure[i];
                         sum_w += wi;
                     }
                 }

@@ -332,6 +332,11 @@ impl Simulation {
         Ok(())
     }
 
+    /// The sediment phase of the pore-pressure module, when it is on.
+    pub fn pore_sediment_phase(&self) -> Option<u16> {
+        self.params.pore_pressure.map(|p| p.sediment_phase)
+    }
+
     /// Weight function in use.
     pub fn weight(&self) -> KernelWeight {
         self.weight
@@ -506,7 +511,7 @@ impl Simulation {
         // predict: u* = u + Δt/ρ (ρ g + ∇·(μ∇u) − (1 − α) ∇p^k), x* = x + Δt u*.
         self.mark_particles();
         self.mirror_wall_velocities();
-        self.update_viscosity();
+        self.update_viscosity(dt);
         let viscous_iterations = self.predict(dt, gravity);
 
         // 4. Re-stencil at x*; 5. n* at x* (and the continuity equation's, when switched on).

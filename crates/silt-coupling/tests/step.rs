@@ -66,6 +66,7 @@ fn column_with(gate: Option<Motion>, gradient: PressureGradient, turbulence: Opt
         turbulence,
         shifting: None,
         friction_pressure: silt_coupling::FrictionPressure::Total,
+        pore_pressure: None,
         viscous_solver: silt_coupling::ViscousSolver::Explicit,
         time_step: TimeStepLimits::default(),
         domain: (lattice.domain_min, lattice.domain_max),

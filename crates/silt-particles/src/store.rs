@@ -96,6 +96,15 @@ pub struct Particles {
     pub evolved_number_density: Vec<Real>,
     /// Whether `evolved_number_density` is carried (one entry per particle) or left empty.
     carries_evolved: bool,
+    /// Solid volume fraction φ of a sediment with pore pressure and dilatancy (NaN until set,
+    /// 0 for other particles). Empty unless the store [carries the pore
+    /// state](Self::carry_pore_state).
+    pub solid_fraction: Vec<Real>,
+    /// Excess pore pressure of a sediment's interstitial liquid above its hydrostatic value
+    /// [Pa] (0 for other particles). Empty unless the pore state is carried.
+    pub pore_pressure: Vec<Real>,
+    /// Whether `solid_fraction` and `pore_pressure` are carried.
+    carries_pore: bool,
     /// Passive marker carried with the particle (0: none), for showing internal deformation.
     pub tracer: Vec<u8>,
     next_id: u64,
@@ -163,7 +172,8 @@ impl Particles {
     }
 
     /// Adds a particle with a fresh id, zero pressure and zero number density (the evolved one,
-    /// when carried, NaN: not yet set); returns its id.
+    /// when carried, NaN: not yet set; with the pore state, a NaN solid fraction and no excess
+    /// pore pressure); returns its id.
     pub fn push(&mut self, p: NewParticle) -> ParticleId {
         let id = ParticleId(self.next_id);
         self.next_id += 1;
@@ -179,6 +189,10 @@ impl Particles {
         self.number_density.push(0.0);
         if self.carries_evolved {
             self.evolved_number_density.push(Real::NAN);
+        }
+        if self.carries_pore {
+            self.solid_fraction.push(Real::NAN);
+            self.pore_pressure.push(0.0);
         }
         self.tracer.push(p.tracer);
         id
@@ -228,6 +242,10 @@ impl Particles {
         if self.carries_evolved {
             gather(&mut self.evolved_number_density, done, order, increasing);
         }
+        if self.carries_pore {
+            gather(&mut self.solid_fraction, done, order, increasing);
+            gather(&mut self.pore_pressure, done, order, increasing);
+        }
         gather(&mut self.tracer, done, order, increasing);
     }
 
@@ -245,6 +263,9 @@ impl Particles {
         self.number_density.clone_from(&other.number_density);
         self.evolved_number_density.clone_from(&other.evolved_number_density);
         self.carries_evolved = other.carries_evolved;
+        self.solid_fraction.clone_from(&other.solid_fraction);
+        self.pore_pressure.clone_from(&other.pore_pressure);
+        self.carries_pore = other.carries_pore;
         self.tracer.clone_from(&other.tracer);
         self.next_id = other.next_id;
     }
@@ -285,12 +306,37 @@ impl Particles {
         self.carries_evolved
     }
 
+    /// Carries the solid fraction and the excess pore pressure from now on (a sediment with
+    /// pore pressure and dilatancy): NaN and 0 for the particles the columns did not have. The
+    /// other runs save their 16 bytes per particle.
+    pub fn carry_pore_state(&mut self) {
+        self.carries_pore = true;
+        self.solid_fraction.resize(self.len(), Real::NAN);
+        self.pore_pressure.resize(self.len(), 0.0);
+    }
+
+    /// Stops carrying the pore state and frees its columns.
+    pub fn drop_pore_state(&mut self) {
+        self.carries_pore = false;
+        self.solid_fraction = Vec::new();
+        self.pore_pressure = Vec::new();
+    }
+
+    /// Whether the pore state is carried (see [`carry_pore_state`](Self::carry_pore_state)).
+    pub fn carries_pore_state(&self) -> bool {
+        self.carries_pore
+    }
+
     /// True when every column has one entry per particle (a store filled column by column); the
-    /// evolved number density has one per particle when carried and none otherwise.
+    /// evolved number density and the pore state have one per particle when carried and none
+    /// otherwise.
     pub fn columns_consistent(&self) -> bool {
         let n = self.id.len();
         let evolved = if self.carries_evolved { n } else { 0 };
+        let pore = if self.carries_pore { n } else { 0 };
         self.evolved_number_density.len() == evolved
+            && self.solid_fraction.len() == pore
+            && self.pore_pressure.len() == pore
             && [
                 self.kind.len(),
                 self.phase.len(),
@@ -324,7 +370,9 @@ impl Particles {
                 + self.density.capacity()
                 + self.viscosity.capacity()
                 + self.number_density.capacity()
-                + self.evolved_number_density.capacity())
+                + self.evolved_number_density.capacity()
+                + self.solid_fraction.capacity()
+                + self.pore_pressure.capacity())
                 * size_of::<Real>()
             + self.scratch.done.capacity()
             + self.scratch.order.capacity() * size_of::<u32>()
@@ -376,6 +424,33 @@ mod tests {
         assert_eq!(p.id.iter().map(|i| i.0).collect::<Vec<_>>(), vec![0, 1, 5, 4]);
         p.permute(&[0, 1, 2, 3]);
         assert_eq!(p.id.iter().map(|i| i.0).collect::<Vec<_>>(), vec![0, 1, 5, 4]);
+    }
+
+    #[test]
+    fn the_pore_state_is_carried_only_when_asked_for() {
+        let mut p = Particles::new();
+        for x in [0.0, 1.0] {
+            p.push(fluid_at(x));
+        }
+        assert!(p.solid_fraction.is_empty() && p.pore_pressure.is_empty() && p.columns_consistent());
+        p.carry_pore_state();
+        assert!(p.solid_fraction.iter().all(|f| f.is_nan()) && p.pore_pressure == vec![0.0, 0.0]);
+        p.solid_fraction = vec![0.55, 0.6];
+        p.pore_pressure = vec![10.0, -20.0];
+        p.push(fluid_at(2.0));
+        assert!(p.solid_fraction[2].is_nan() && p.pore_pressure[2] == 0.0 && p.columns_consistent());
+        p.permute(&[2, 0, 1]);
+        assert_eq!(&p.solid_fraction[1..], &[0.55, 0.6]);
+        assert_eq!(p.pore_pressure, vec![0.0, 10.0, -20.0]);
+        p.retain(|k| k != 1);
+        assert_eq!(p.pore_pressure, vec![0.0, -20.0]);
+        let mut copy = Particles::new();
+        copy.copy_from(&p);
+        assert!(copy.carries_pore_state() && copy.pore_pressure == p.pore_pressure && copy.columns_consistent());
+        p.drop_pore_state();
+        assert!(p.solid_fraction.is_empty() && p.columns_consistent());
+        copy.copy_from(&p);
+        assert!(!copy.carries_pore_state() && copy.pore_pressure.is_empty());
     }
 
     #[test]

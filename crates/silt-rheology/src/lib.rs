@@ -245,13 +245,127 @@ impl MuI {
     }
 }
 
+impl MuI {
+    /// The effective viscosity with `extra_friction` added to μ(I) (the dilatancy term tan ψ,
+    /// which may be negative; the friction is kept ≥ 0).
+    #[inline]
+    pub fn effective_viscosity_with(&self, strain_rate_norm: Real, pressure: Real, extra_friction: Real) -> Real {
+        let p = pressure.max(0.0);
+        let mu = (self.friction(self.inertial_number(strain_rate_norm, p)) + extra_friction).max(0.0);
+        let eta = mu * p * regularised_inverse_shear_rate(strain_rate_norm, self.regularisation);
+        eta.max(self.min_viscosity).min(self.max_viscosity)
+    }
+}
+
 impl Rheology for MuI {
     #[inline]
     fn effective_viscosity(&self, strain_rate_norm: Real, pressure: Real) -> Real {
+        self.effective_viscosity_with(strain_rate_norm, pressure, 0.0)
+    }
+    fn needs_strain_rate(&self) -> bool {
+        true
+    }
+    fn max_viscosity(&self) -> Real {
+        self.max_viscosity
+    }
+    fn needs_pressure(&self) -> bool {
+        true
+    }
+}
+
+/// The μ(I_v) law of dense suspensions in the viscous regime (Boyer, Guazzelli & Pouliquen
+/// 2011), as an effective viscosity: small grains in a viscous liquid, whose friction follows the
+/// viscous number `I_v = η_f γ̇ / p'` (γ̇ = 2‖E‖), not the inertial number.
+///
+/// `μ(I_v) = μ_s + (μ_2 − μ_s)/(1 + I0/I_v) + I_v + (5/2) φ_m I_v^{1/2}`, so the shear stress
+/// `τ = μ(I_v) p'` is the contact friction `μ_c(I_v) p'` plus the hydrodynamic part
+/// `η_f γ̇ + (5/2) φ_m sqrt(η_f γ̇ p')`. Written as an effective viscosity with the
+/// regularisation of [`MuI`]: `η = (μ_c p' + (5/2) φ_m sqrt(η_f γ̇ p')) (1 − exp(−m‖E‖))/(2‖E‖)
+/// + η_f`, capped at `max_viscosity`. At p' = 0 the mixture keeps the liquid's viscosity and no
+/// strength.
+///
+/// The same fit gives the solid fraction of steady shear, `φ_eq(I_v) = φ_m / (1 + I_v^{1/2})`
+/// ([`equilibrium_fraction`](Self::equilibrium_fraction)): the state a dilatant or contracting
+/// packing relaxes to (the pore-pressure module of the coupling layer).
+///
+/// Boyer, F., Guazzelli, É. & Pouliquen, O. (2011). Unifying suspension and granular rheology.
+/// Phys. Rev. Lett. 107, 188301. (Their beads: μ_s 0.32, μ_2 0.7, I0 0.005, φ_m 0.585.)
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MuIv {
+    /// Static friction coefficient μ_s (μ_1 of Boyer et al.).
+    pub mu_s: Real,
+    /// Limiting contact friction μ_2 (> μ_s).
+    pub mu_2: Real,
+    /// I0, the viscous number at which the contact friction is halfway between μ_s and μ_2.
+    pub i0: Real,
+    /// Dynamic viscosity of the interstitial liquid η_f [Pa·s].
+    pub fluid_viscosity: Real,
+    /// Maximum (jamming) solid fraction φ_m, in (0, 1).
+    pub max_solid_fraction: Real,
+    /// Regularisation m [s] (multiplies ‖E‖).
+    pub regularisation: Real,
+    /// Cap η_max [Pa·s]: it sets the viscous time-step limit.
+    pub max_viscosity: Real,
+}
+
+impl MuIv {
+    /// The contact friction `μ_c(I_v) = μ_s + (μ_2 − μ_s)/(1 + I0/I_v)` (μ_s at I_v = 0).
+    #[inline]
+    pub fn contact_friction(&self, viscous_number: Real) -> Real {
+        if viscous_number <= 0.0 {
+            return self.mu_s;
+        }
+        self.mu_s + (self.mu_2 - self.mu_s) / (self.i0 / viscous_number + 1.0)
+    }
+
+    /// The whole friction coefficient `μ(I_v) = μ_c(I_v) + I_v + (5/2) φ_m I_v^{1/2}`.
+    #[inline]
+    pub fn friction(&self, viscous_number: Real) -> Real {
+        let iv = viscous_number.max(0.0);
+        self.contact_friction(iv) + iv + 2.5 * self.max_solid_fraction * iv.sqrt()
+    }
+
+    /// The viscous number `I_v = η_f 2‖E‖ / p'` (infinite at p' = 0 with shear, 0 without).
+    #[inline]
+    pub fn viscous_number(&self, strain_rate_norm: Real, pressure: Real) -> Real {
         let p = pressure.max(0.0);
-        let mu = self.friction(self.inertial_number(strain_rate_norm, p));
-        let eta = mu * p * regularised_inverse_shear_rate(strain_rate_norm, self.regularisation);
-        eta.max(self.min_viscosity).min(self.max_viscosity)
+        let shear_rate = 2.0 * strain_rate_norm;
+        if shear_rate == 0.0 {
+            return 0.0;
+        }
+        if p == 0.0 {
+            return Real::INFINITY;
+        }
+        self.fluid_viscosity * shear_rate / p
+    }
+
+    /// The solid fraction of steady shear at viscous number I_v: `φ_m / (1 + I_v^{1/2})`.
+    #[inline]
+    pub fn equilibrium_fraction(&self, viscous_number: Real) -> Real {
+        self.max_solid_fraction / (1.0 + viscous_number.max(0.0).sqrt())
+    }
+
+    /// The effective viscosity with `extra_friction` added to the contact friction (the
+    /// dilatancy term tan ψ of Pailha & Pouliquen 2009, which may be negative; the contact
+    /// friction is kept ≥ 0), at strain-rate norm `‖E‖` and effective pressure `p'`.
+    #[inline]
+    pub fn effective_viscosity_with(&self, strain_rate_norm: Real, pressure: Real, extra_friction: Real) -> Real {
+        let p = pressure.max(0.0);
+        let iv = self.viscous_number(strain_rate_norm, p);
+        let contact = (self.contact_friction(iv) + extra_friction).max(0.0);
+        let shear_rate = 2.0 * strain_rate_norm;
+        let hydrodynamic = 2.5 * self.max_solid_fraction * (self.fluid_viscosity * shear_rate * p).sqrt();
+        let eta = (contact * p + hydrodynamic) * regularised_inverse_shear_rate(strain_rate_norm, self.regularisation)
+            + self.fluid_viscosity;
+        eta.min(self.max_viscosity)
+    }
+}
+
+impl Rheology for MuIv {
+    #[inline]
+    fn effective_viscosity(&self, strain_rate_norm: Real, pressure: Real) -> Real {
+        self.effective_viscosity_with(strain_rate_norm, pressure, 0.0)
     }
     fn needs_strain_rate(&self) -> bool {
         true
@@ -275,16 +389,39 @@ pub enum Material {
     HerschelBulkley(HerschelBulkley),
     /// Dense granular μ(I), see [`MuI`].
     MuI(MuI),
+    /// Dense suspension μ(I_v) (viscous regime), see [`MuIv`].
+    MuIv(MuIv),
 }
 
 impl Material {
-    /// The law's name for reports: `Newtonian`, `Bingham`, `Herschel–Bulkley` or `μ(I)`.
+    /// The law's name for reports: `Newtonian`, `Bingham`, `Herschel–Bulkley`, `μ(I)` or `μ(I_v)`.
     pub fn name(&self) -> &'static str {
         match self {
             Material::Newtonian(_) => "Newtonian",
             Material::Bingham(_) => "Bingham",
             Material::HerschelBulkley(_) => "Herschel–Bulkley",
             Material::MuI(_) => "μ(I)",
+            Material::MuIv(_) => "μ(I_v)",
+        }
+    }
+
+    /// The dimensionless shear number a frictional law follows at strain-rate norm `‖E‖` and
+    /// effective pressure `p`: I_v for μ(I_v), I for μ(I); `None` for a law without friction.
+    pub fn shear_number(&self, strain_rate_norm: Real, pressure: Real) -> Option<Real> {
+        match self {
+            Material::MuI(m) => Some(m.inertial_number(strain_rate_norm, pressure)),
+            Material::MuIv(m) => Some(m.viscous_number(strain_rate_norm, pressure)),
+            _ => None,
+        }
+    }
+
+    /// The effective viscosity of a frictional law with `extra_friction` added to its friction
+    /// (the dilatancy term tan ψ); the plain effective viscosity for the other laws.
+    pub fn effective_viscosity_with(&self, strain_rate_norm: Real, pressure: Real, extra_friction: Real) -> Real {
+        match self {
+            Material::MuI(m) => m.effective_viscosity_with(strain_rate_norm, pressure, extra_friction),
+            Material::MuIv(m) => m.effective_viscosity_with(strain_rate_norm, pressure, extra_friction),
+            other => other.effective_viscosity(strain_rate_norm, pressure),
         }
     }
 
@@ -295,6 +432,7 @@ impl Material {
             Material::Bingham(b) => b,
             Material::HerschelBulkley(h) => h,
             Material::MuI(m) => m,
+            Material::MuIv(m) => m,
         }
     }
 }
@@ -307,6 +445,7 @@ impl Rheology for Material {
             Material::Bingham(b) => b.effective_viscosity(strain_rate_norm, pressure),
             Material::HerschelBulkley(h) => h.effective_viscosity(strain_rate_norm, pressure),
             Material::MuI(m) => m.effective_viscosity(strain_rate_norm, pressure),
+            Material::MuIv(m) => m.effective_viscosity(strain_rate_norm, pressure),
         }
     }
     fn needs_strain_rate(&self) -> bool {
@@ -381,6 +520,69 @@ mod tests {
         let i = shear_rate * 0.5e-3 / (p / 2500.0_f64).sqrt();
         let expected = law.friction(i) * p;
         assert!((eta * shear_rate - expected).abs() < 1e-9 * expected, "{} vs {expected}", eta * shear_rate);
+    }
+
+    /// Boyer et al.'s (2011) beads in a liquid of 12 mPa·s; m large enough that the
+    /// regularisation is 1 to rounding at the shear rates tested.
+    fn suspension() -> MuIv {
+        MuIv {
+            mu_s: 0.32,
+            mu_2: 0.7,
+            i0: 0.005,
+            fluid_viscosity: 0.012,
+            max_solid_fraction: 0.585,
+            regularisation: 1.0e4,
+            max_viscosity: 1.0e6,
+        }
+    }
+
+    #[test]
+    fn mu_iv_stress_in_simple_shear() {
+        // At I_v = I0 (γ̇ = I0 p'/η_f) the contact friction is halfway between μ_s and μ_2:
+        // τ/p' = 0.51 + I0 + 2.5 φ_m sqrt(I0) = 0.51 + 0.005 + 1.4625 × 0.0707107 = 0.6184144.
+        let law = suspension();
+        let p = 100.0;
+        let shear_rate = law.i0 * p / law.fluid_viscosity;
+        assert!((law.viscous_number(0.5 * shear_rate, p) - law.i0).abs() < 1e-15);
+        let stress = law.effective_viscosity(0.5 * shear_rate, p) * shear_rate;
+        assert!((stress - 61.84144).abs() < 1e-4, "τ = {stress} Pa");
+        // Slow shear: τ/p' tends to μ_s (I_v = 1.2e-7 here).
+        let slow = 1.0e-3;
+        let ratio = law.effective_viscosity(0.5 * slow, p) * slow / p;
+        assert!((ratio - law.mu_s).abs() < 0.01 * law.mu_s, "τ/p' = {ratio}");
+        // Fast shear (I_v = 12): the liquid's viscous stress dominates, τ ≈ η_f γ̇ (1 + ...).
+        let fast = 1.0e5;
+        let stress = law.effective_viscosity(0.5 * fast, p) * fast;
+        let expected = (law.contact_friction(12.0) + 12.0 + 2.5 * 0.585 * 12.0_f64.sqrt()) * p;
+        assert!((stress - expected).abs() < 1e-9 * expected, "{stress} vs {expected}");
+    }
+
+    #[test]
+    fn mu_iv_without_effective_pressure_is_the_liquid() {
+        let law = suspension();
+        for e in [0.0, 1e-3, 1.0, 100.0] {
+            assert_eq!(law.effective_viscosity(e, 0.0), law.fluid_viscosity);
+            assert_eq!(law.effective_viscosity(e, -50.0), law.fluid_viscosity);
+        }
+        // A deep, still bed is capped.
+        assert_eq!(law.effective_viscosity(0.0, 1.0e6), law.max_viscosity);
+    }
+
+    #[test]
+    fn mu_iv_equilibrium_fraction_and_dilatancy_friction() {
+        let law = suspension();
+        assert_eq!(law.equilibrium_fraction(0.0), 0.585);
+        // I_v = 0.01: φ_m / 1.1.
+        assert!((law.equilibrium_fraction(0.01) - 0.531_818_181_8).abs() < 1e-9);
+        // An extra friction tan ψ adds tan ψ p' to the stress; a negative one cannot make the
+        // contact friction negative.
+        let (shear_rate, p) = (10.0, 200.0);
+        let base = law.effective_viscosity(0.5 * shear_rate, p) * shear_rate;
+        let dilated = law.effective_viscosity_with(0.5 * shear_rate, p, 0.1) * shear_rate;
+        assert!((dilated - base - 0.1 * p).abs() < 1e-9 * base, "{dilated} − {base}");
+        let floor = law.effective_viscosity_with(0.5 * shear_rate, p, -10.0) * shear_rate;
+        let hydrodynamic = 2.5 * 0.585 * (0.012 * shear_rate * p).sqrt() + 0.012 * shear_rate;
+        assert!((floor - hydrodynamic).abs() < 1e-9 * hydrodynamic, "{floor} vs {hydrodynamic}");
     }
 
     #[test]

@@ -25,8 +25,9 @@ pub const FILE_NAME: &str = "checkpoint.bin";
 const MAGIC: &[u8; 16] = b"SILT-CHECKPOINT\0";
 // 3: diagnostics.csv gained the shift columns, so a run checkpointed by version 2 cannot go on
 // writing its file. 4: the particles' evolved number density (weakly compressible runs that
-// take their pressure from the continuity equation).
-const VERSION: u32 = 5;
+// take their pressure from the continuity equation). 6: the sediment's pore state (solid
+// fraction and excess pore pressure), empty columns when not carried.
+const VERSION: u32 = 6;
 
 /// A float stored by its bit pattern (JSON text would not give every value back exactly, and
 /// cannot hold infinities).
@@ -264,6 +265,8 @@ pub fn write(
     e.reals(&p.viscosity);
     e.reals(&p.number_density);
     e.reals(&p.evolved_number_density);
+    e.reals(&p.solid_fraction);
+    e.reals(&p.pore_pressure);
     e.column(&p.tracer, |b, t| b.push(*t));
     e.vectors(&state.built_at);
     e.reals(&series.time);
@@ -345,6 +348,13 @@ fn decode(bytes: &[u8]) -> Result<Checkpoint, String> {
     if !evolved.is_empty() {
         p.carry_evolved_number_density();
         p.evolved_number_density = evolved;
+    }
+    // Written empty by a run without the pore-pressure module.
+    let (solid_fraction, pore_pressure) = (d.reals("solid_fraction")?, d.reals("pore_pressure")?);
+    if !solid_fraction.is_empty() || !pore_pressure.is_empty() {
+        p.carry_pore_state();
+        p.solid_fraction = solid_fraction;
+        p.pore_pressure = pore_pressure;
     }
     p.tracer = d.column(1, "tracer", |b| b[0])?;
     if !p.columns_consistent() || p.len() as u64 != meta.n_particles {
@@ -475,7 +485,12 @@ mod tests {
         for _ in 0..5 {
             sim.step().unwrap();
         }
-        let state = sim.state();
+        let mut state = sim.state();
+        // The pore state's columns come back too (this scene does not carry them itself).
+        state.particles.carry_pore_state();
+        for (k, (phi, p)) in state.particles.solid_fraction.iter_mut().zip(&mut state.particles.pore_pressure).enumerate() {
+            (*phi, *p) = (0.5 + 1e-4 * k as Real, -3.0 * k as Real);
+        }
         let runner = RunnerState {
             frames: vec![(0.0, "frame_00000.vtu".into())],
             next_frame: 0.1,
@@ -511,6 +526,9 @@ mod tests {
         assert_eq!(a.number_density, b.number_density);
         assert_eq!(a.carries_evolved_number_density(), b.carries_evolved_number_density());
         assert_eq!(a.evolved_number_density.len(), b.evolved_number_density.len());
+        assert_eq!(a.carries_pore_state(), b.carries_pore_state());
+        let same = |x: &[Real], y: &[Real]| x.len() == y.len() && x.iter().zip(y).all(|(x, y)| x.to_bits() == y.to_bits());
+        assert!(same(&a.solid_fraction, &b.solid_fraction) && same(&a.pore_pressure, &b.pore_pressure));
         assert!(
             a.evolved_number_density.iter().zip(&b.evolved_number_density).all(|(x, y)| x.to_bits() == y.to_bits())
         );

@@ -46,7 +46,8 @@ fn f64_bytes(values: impl Iterator<Item = Real>) -> Vec<u8> {
     values.flat_map(|v| v.to_le_bytes()).collect()
 }
 
-/// Writes one frame of the particles selected by `include_boundary` (fluid always).
+/// Writes one frame of the particles selected by `include_boundary` (fluid always), with the
+/// solid fraction and the excess pore pressure as well when the store carries them.
 pub fn write_vtu(
     path: &Path,
     particles: &Particles,
@@ -106,6 +107,13 @@ pub fn write_vtu(
                 out.array("UInt64", Some("id"), 1, &b);
             }
         }
+    }
+    // A run with the pore-pressure module always shows its state.
+    if particles.carries_pore_state() {
+        let b = f64_bytes(selected.iter().map(|&i| particles.solid_fraction[i]));
+        out.array("Float64", Some("solid_fraction"), 1, &b);
+        let b = f64_bytes(selected.iter().map(|&i| particles.pore_pressure[i]));
+        out.array("Float64", Some("pore_pressure"), 1, &b);
     }
     let _ = writeln!(out.xml, "      </PointData>\n      <Points>");
     let b = f64_bytes(selected.iter().flat_map(|&i| {

@@ -125,6 +125,12 @@ impl Scene {
         if self.physics.shifting.settings().is_some() {
             modules.push("particle shifting".into());
         }
+        if let Some(pore) = &self.physics.pore_pressure {
+            modules.push(format!(
+                "pore pressure and dilatancy: {} (φ0 {}, φc {}, K {})",
+                pore.sediment, pore.initial_fraction, pore.critical_fraction, pore.dilatancy
+            ));
+        }
         if let PressureScheme::WeaklyCompressible(wc) = &self.pressure {
             if wc.wall_pressure == silt_pressure::WallPressure::Extrapolated {
                 modules.push("walls: pressure extrapolated from the fluid".into());
@@ -359,6 +365,27 @@ impl Scene {
                     silt_coupling::FrictionPressure::SubmergedHydrostatic { pore_phase: phase as u16 }
                 }
             },
+            pore_pressure: self.physics.pore_pressure.as_ref().map(|pore| {
+                let phase = |name: &str| self.fluids.iter().position(|f| f.name == name).expect("validated") as u16;
+                let crate::FrictionPressureChoice::Effective { pore_fluid } = &self.physics.friction_pressure else {
+                    unreachable!("validated: the pore module needs the effective friction pressure")
+                };
+                let pore_phase = phase(pore_fluid);
+                let fluid_viscosity = match self.fluids[pore_phase as usize].rheology {
+                    silt_rheology::Material::Newtonian(n) => n.viscosity,
+                    _ => unreachable!("validated: the pore liquid is Newtonian"),
+                };
+                silt_coupling::PoreSettings {
+                    sediment_phase: phase(&pore.sediment),
+                    pore_phase,
+                    fluid_viscosity,
+                    grain_diameter: pore.grain_diameter,
+                    initial_fraction: pore.initial_fraction,
+                    critical_fraction: pore.critical_fraction,
+                    dilatancy: pore.dilatancy,
+                    compressibility: pore.compressibility,
+                }
+            }),
             time_step: self.time_step,
             domain: (lattice.domain_min, lattice.domain_max),
             periodic_x: self.domain.periodic_x,

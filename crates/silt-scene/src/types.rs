@@ -256,6 +256,33 @@ pub struct Physics {
     /// (see `silt_coupling::ShiftingSettings`): keeps the particle arrangement regular.
     #[serde(default)]
     pub shifting: Shifting,
+    /// The sediment's excess pore pressure and dilatancy (default `None`), e.g.
+    /// `Some((sediment: "beads", grain_diameter: 225e-6, initial_fraction: 0.55,
+    /// critical_fraction: 0.585, dilatancy: 4.0, compressibility: 1e-5))`: the friction sees the
+    /// effective pressure less the excess pore pressure, which a contracting (loose) packing
+    /// raises and a dilating (dense) one lowers, and which drains by Darcy's law (see
+    /// `silt_coupling::PoreSettings`). Needs `friction_pressure: Effective(..)`.
+    #[serde(default)]
+    pub pore_pressure: Option<PorePressure>,
+}
+
+/// The pore-pressure and dilatancy module as a scene writes it; the pore liquid is
+/// `friction_pressure`'s `pore_fluid`, and its (Newtonian) viscosity is the η_f of Darcy's law.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PorePressure {
+    /// Name of the sediment fluid (a μ(I) or μ(I_v) law).
+    pub sediment: String,
+    /// Grain diameter d [m] (the Carman–Kozeny permeability).
+    pub grain_diameter: f64,
+    /// Solid fraction φ of the sediment at t = 0, in (0, 1).
+    pub initial_fraction: f64,
+    /// Solid fraction of steady shear as the shear rate vanishes, φ_c, in (0, 1).
+    pub critical_fraction: f64,
+    /// Dilatancy coefficient K in `tan ψ = K (φ − φ_eq)`, ≥ 0.
+    pub dilatancy: f64,
+    /// Compressibility α of the granular skeleton [1/Pa], > 0.
+    pub compressibility: f64,
 }
 
 /// Particle-shifting choices.
@@ -287,6 +314,7 @@ impl Default for Physics {
             friction_pressure: FrictionPressureChoice::Total,
             viscous_solver: silt_coupling::ViscousSolver::Explicit,
             shifting: Shifting::Off,
+            pore_pressure: None,
         }
     }
 }
@@ -511,6 +539,61 @@ fn shape_bounds(shape: &Shape) -> (Point, Point) {
 }
 
 impl Scene {
+    /// The problems of `physics.pore_pressure`: the sediment and the pore liquid it needs, and
+    /// its ranges.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    fn check_pore_pressure(&self, pore: &PorePressure, out: &mut Vec<Invalid>) {
+        let names: Vec<&str> = self.fluids.iter().map(|f| f.name.as_str()).collect();
+        match self.fluids.iter().find(|f| f.name == pore.sediment) {
+            None => out.push(Invalid::new(
+                "physics.pore_pressure.sediment",
+                format!("`{}` is not one of the fluids ({})", pore.sediment, names.join(", ")),
+            )),
+            Some(f) if !matches!(f.rheology, Material::MuI(_) | Material::MuIv(_)) => out.push(Invalid::new(
+                "physics.pore_pressure.sediment",
+                format!("`{}` has a {} law: the dilatancy needs a granular one, MuI or MuIv", f.name, f.rheology.name()),
+            )),
+            Some(_) => {}
+        }
+        match &self.physics.friction_pressure {
+            FrictionPressureChoice::Effective { pore_fluid } => {
+                if let Some(f) = self.fluids.iter().find(|f| &f.name == pore_fluid)
+                    && !matches!(f.rheology, Material::Newtonian(_))
+                {
+                    out.push(Invalid::new(
+                        "physics.friction_pressure.pore_fluid",
+                        format!("the pore liquid `{pore_fluid}` must be Newtonian: its viscosity is Darcy's η_f"),
+                    ));
+                }
+                if pore_fluid == &pore.sediment {
+                    out.push(Invalid::new("physics.pore_pressure.sediment", "the sediment cannot be its own pore liquid"));
+                }
+            }
+            FrictionPressureChoice::Total => out.push(Invalid::new(
+                "physics.friction_pressure",
+                "pore_pressure needs the submerged form: write `friction_pressure: Effective(pore_fluid: \"<the liquid>\")`",
+            )),
+        }
+        positive("physics.pore_pressure.grain_diameter", pore.grain_diameter, "[m]", out);
+        for (field, value) in
+            [("initial_fraction", pore.initial_fraction), ("critical_fraction", pore.critical_fraction)]
+        {
+            if !(value > 0.0 && value < 1.0) {
+                out.push(Invalid::new(
+                    format!("physics.pore_pressure.{field}"),
+                    format!("a solid fraction must lie in (0, 1) (glass beads: 0.55 loose to 0.62 dense; got {value})"),
+                ));
+            }
+        }
+        non_negative("physics.pore_pressure.dilatancy", pore.dilatancy, "", out);
+        positive(
+            "physics.pore_pressure.compressibility",
+            pore.compressibility,
+            "[1/Pa] (smaller is nearer the quasi-static limit)",
+            out,
+        );
+    }
+
     /// The pressure gradient in use: the scene's, or the pressure method's default.
     pub fn effective_pressure_gradient(&self) -> PressureGradient {
         self.pressure_gradient.unwrap_or(self.pressure.policy().default_gradient)
@@ -634,6 +717,25 @@ impl Scene {
                             ),
                         ));
                     }
+                }
+                Material::MuIv(m) => {
+                    positive(&format!("fluids[{k}].mu_s"), m.mu_s, "(Boyer et al. 2011: 0.32)", out);
+                    if !(m.mu_2 > m.mu_s && m.mu_2.is_finite()) {
+                        out.push(Invalid::new(
+                            format!("fluids[{k}].mu_2"),
+                            format!("must be finite and > mu_s = {} (got {})", m.mu_s, m.mu_2),
+                        ));
+                    }
+                    positive(&format!("fluids[{k}].i0"), m.i0, "(Boyer et al. 2011: 0.005)", out);
+                    positive(&format!("fluids[{k}].fluid_viscosity"), m.fluid_viscosity, "[Pa·s]", out);
+                    if !(m.max_solid_fraction > 0.0 && m.max_solid_fraction < 1.0) {
+                        out.push(Invalid::new(
+                            format!("fluids[{k}].max_solid_fraction"),
+                            format!("must be in (0, 1) (glass beads: about 0.585; got {})", m.max_solid_fraction),
+                        ));
+                    }
+                    positive(&format!("fluids[{k}].regularisation"), m.regularisation, "[s]", out);
+                    positive(&format!("fluids[{k}].max_viscosity"), m.max_viscosity, "[Pa·s]", out);
                 }
             }
             if self.fluids[..k].iter().any(|g| g.name == f.name) {
@@ -835,6 +937,9 @@ impl Scene {
                 format!("`{pore_fluid}` is not one of the fluids ({})", names.join(", ")),
             ));
         }
+        if let Some(pore) = &self.physics.pore_pressure {
+            self.check_pore_pressure(pore, out);
+        }
         if let silt_coupling::ViscousSolver::Implicit { tolerance, max_iterations } = self.physics.viscous_solver {
             if !(tolerance > 0.0 && tolerance < 1.0) {
                 out.push(Invalid::new(
@@ -1007,6 +1112,15 @@ impl Scene {
                     out.push(Invalid::new(format!("probes[{k}].x_max"), "must be greater than x_min"));
                 }
                 Probe::Pressure { point } => finite_point(&format!("probes[{k}].point"), point, out),
+                Probe::PorePressure { point } => {
+                    finite_point(&format!("probes[{k}].point"), point, out);
+                    if self.physics.pore_pressure.is_none() {
+                        out.push(Invalid::new(
+                            format!("probes[{k}]"),
+                            "a PorePressure probe needs physics.pore_pressure: switch it on or remove the probe",
+                        ));
+                    }
+                }
                 Probe::ConnectedFront { floor_y } if !floor_y.is_finite() => {
                     out.push(Invalid::new(
                         format!("probes[{k}].floor_y"),

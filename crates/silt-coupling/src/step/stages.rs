@@ -6,6 +6,7 @@ use super::{MIN_ROWS, Simulation};
 use crate::config::{Params, Phase, SetupError, ShiftingSettings};
 use crate::friction::{FrictionPressure, FrictionScratch, friction_pressure};
 use crate::health::{Divergence, DivergenceReason, StepStats};
+use crate::pore::{PoreSettings, PoreSolver, PoreSystem};
 use crate::viscous::{ImplicitViscosity, ViscousSolver, ViscousSystem};
 use rayon::prelude::*;
 use silt_geometry::Motion;
@@ -63,6 +64,8 @@ struct FlowViscosity {
     turbulence: Option<Smagorinsky>,
     /// The friction pressure, when some phase's law uses a pressure.
     friction: Option<FrictionStage>,
+    /// The sediment's pore pressure and dilatancy, when switched on.
+    pore: Option<PoreStage>,
     /// Strain rate E of each particle.
     strain_rate: Vec<Sym2>,
 }
@@ -75,6 +78,28 @@ struct FrictionStage {
     pore_unit_weight: Real,
     scratch: FrictionScratch,
 }
+
+/// The pore-pressure module with its reused buffers (see `crate::pore`).
+#[derive(Debug)]
+struct PoreStage {
+    settings: PoreSettings,
+    solver: PoreSolver,
+    /// Whether each particle is the sediment (fluid of its phase).
+    sediment: Vec<bool>,
+    /// Whether each particle is the pore liquid (fluid of its phase).
+    liquid: Vec<bool>,
+    /// Solid fraction at the start of the step.
+    old_fraction: Vec<Real>,
+    /// The shear number X and rate γ̇ of each particle at x^k.
+    shear: Vec<(Real, Real)>,
+    /// Iterations of the last solve.
+    iterations: usize,
+}
+
+/// Relative residual of the pore-pressure solve.
+const PORE_TOLERANCE: Real = 1.0e-8;
+/// Iteration limit of the pore-pressure solve.
+const PORE_MAX_ITERATIONS: usize = 1000;
 
 /// The implicit viscous solve with its tolerances and reused buffers.
 #[derive(Debug)]
@@ -100,6 +125,20 @@ impl Modules {
             particles.carry_evolved_number_density();
         } else {
             particles.drop_evolved_number_density();
+        }
+        match self.flow_viscosity.as_ref().and_then(|f| f.pore.as_ref()) {
+            Some(pore) => {
+                particles.carry_pore_state();
+                // New particles (and t = 0): the sediment starts at its initial packing.
+                let s = &pore.settings;
+                for (k, phi) in particles.solid_fraction.iter_mut().enumerate() {
+                    if phi.is_nan() {
+                        let sediment = particles.kind[k] == Kind::Fluid && particles.phase[k].0 == s.sediment_phase;
+                        *phi = if sediment { s.initial_fraction } else { 0.0 };
+                    }
+                }
+            }
+            None => particles.drop_pore_state(),
         }
     }
 
@@ -127,8 +166,35 @@ impl Modules {
         } else {
             None
         };
-        let flow_viscosity =
-            follows_flow.then(|| FlowViscosity { turbulence: params.turbulence, friction, strain_rate: Vec::new() });
+        let pore = match params.pore_pressure {
+            Some(settings) => {
+                let submerged = matches!(params.friction_pressure, FrictionPressure::SubmergedHydrostatic { .. });
+                if !(follows_flow && friction.is_some() && submerged) {
+                    return Err(SetupError::PorePressure(
+                        "the sediment needs a frictional law (μ(I) or μ(I_v)) and the effective friction pressure \
+                         (physics.friction_pressure: Effective(pore_fluid: ..))"
+                            .into(),
+                    ));
+                }
+                for phase in [settings.sediment_phase, settings.pore_phase] {
+                    if phase as usize >= phases.len() {
+                        return Err(SetupError::UnknownPhase(phase, phases.len()));
+                    }
+                }
+                Some(PoreStage {
+                    settings,
+                    solver: PoreSolver::default(),
+                    sediment: Vec::new(),
+                    liquid: Vec::new(),
+                    old_fraction: Vec::new(),
+                    shear: Vec::new(),
+                    iterations: 0,
+                })
+            }
+            None => None,
+        };
+        let flow_viscosity = follows_flow
+            .then(|| FlowViscosity { turbulence: params.turbulence, friction, pore, strain_rate: Vec::new() });
         let implicit_viscosity = match params.viscous_solver {
             ViscousSolver::Implicit { tolerance, max_iterations } if modules => {
                 Some(ImplicitStage { tolerance, max_iterations, solver: ImplicitViscosity::default() })
@@ -230,7 +296,7 @@ impl Simulation {
     /// the effective viscosity of every fluid particle from its corrected strain rate and its
     /// friction pressure at x^k, the material's law plus `ρ ν_t` when turbulence is on.
     /// Boundary particles keep theirs (a fluid–wall pair uses the fluid's, see `viscous_term`).
-    pub(super) fn update_viscosity(&mut self) {
+    pub(super) fn update_viscosity(&mut self, dt: Real) {
         let Some(mut stage) = self.modules.flow_viscosity.take() else { return };
         let n = self.particles.len();
         stage.strain_rate.resize(n, Sym2::ZERO);
@@ -249,30 +315,105 @@ impl Simulation {
                 &mut friction.scratch,
             );
         }
+        if let (Some(pore), Some(friction)) = (&mut stage.pore, &mut stage.friction) {
+            // The grains carry what the pore liquid's excess does not.
+            let p = &self.particles;
+            friction.scratch.pressure.par_iter_mut().zip(p.pore_pressure.par_iter()).for_each(|(f, pe)| {
+                *f = (*f - pe).max(0.0);
+            });
+            self.update_pore_state(pore, &stage.strain_rate, &friction.scratch.pressure, dt);
+        }
         let (phases, turbulence, l0) = (&self.phases, stage.turbulence, self.params.reference.particle_spacing);
         let p = &mut self.particles;
         let law_pressure: &[Real] = match &stage.friction {
             Some(friction) => &friction.scratch.pressure,
             None => &p.pressure,
         };
+        // The dilatancy friction tan ψ of the packing at the start of the step (0 without the
+        // pore module).
+        let dilatancy = stage.pore.as_ref().map(|pore| (pore.settings, &pore.old_fraction, &pore.shear));
         self.max_kinematic_viscosity = p
             .viscosity
             .par_iter_mut()
+            .enumerate()
             .zip(stage.strain_rate.par_iter())
             .zip(p.kind.par_iter().zip(p.phase.par_iter()))
             .zip(p.density.par_iter().zip(law_pressure.par_iter()))
             .with_min_len(MIN_ROWS)
-            .map(|(((mu, e), (kind, phase)), (rho, pressure))| {
+            .map(|((((i, mu), e), (kind, phase)), (rho, pressure))| {
                 if *kind != Kind::Fluid {
                     return 0.0;
                 }
                 let norm = e.norm();
                 let eddy = turbulence.map_or(0.0, |t| rho * t.eddy_viscosity(norm, l0));
-                *mu = phases[phase.0 as usize].material.effective_viscosity(norm, *pressure) + eddy;
+                let material = &phases[phase.0 as usize].material;
+                *mu = match dilatancy {
+                    Some((s, phi, shear)) if phase.0 == s.sediment_phase => {
+                        let tan_psi = s.dilatancy_friction(phi[i], shear[i].0);
+                        material.effective_viscosity_with(norm, *pressure, tan_psi)
+                    }
+                    _ => material.effective_viscosity(norm, *pressure),
+                } + eddy;
                 *mu / rho
             })
             .reduce(|| 0.0, Real::max);
         self.modules.flow_viscosity = Some(stage);
+    }
+
+    /// Stage 3, the pore state (switched on by `physics.pore_pressure`): from the strain rate
+    /// and the effective pressure at x^k, each sediment particle's shear number, the relaxation
+    /// of its solid fraction over the step and the dilation that goes with it, and then the
+    /// excess pore pressure of the step's end (see `crate::pore`). Keeps the solid fraction of
+    /// the step's start in `pore.old_fraction` for the dilatancy friction of this step.
+    fn update_pore_state(&mut self, pore: &mut PoreStage, strain_rate: &[Sym2], effective: &[Real], dt: Real) {
+        let p = &mut self.particles;
+        let n = p.len();
+        let s = pore.settings;
+        pore.sediment.clear();
+        pore.sediment.extend(p.kind.iter().zip(&p.phase).map(|(k, ph)| *k == Kind::Fluid && ph.0 == s.sediment_phase));
+        pore.liquid.clear();
+        pore.liquid.extend(p.kind.iter().zip(&p.phase).map(|(k, ph)| *k == Kind::Fluid && ph.0 == s.pore_phase));
+        // Particles that entered since (an inlet's) start at the initial packing.
+        for (phi, &sediment) in p.solid_fraction.iter_mut().zip(&pore.sediment) {
+            if phi.is_nan() {
+                *phi = if sediment { s.initial_fraction } else { 0.0 };
+            }
+        }
+        pore.old_fraction.clear();
+        pore.old_fraction.extend_from_slice(&p.solid_fraction);
+        pore.shear.resize(n, (0.0, 0.0));
+        pore.solver.dilation.resize(n, 0.0);
+        let phases = &self.phases;
+        let sediment = &pore.sediment;
+        p.solid_fraction
+            .par_iter_mut()
+            .zip(pore.solver.dilation.par_iter_mut().zip(pore.shear.par_iter_mut()))
+            .enumerate()
+            .with_min_len(MIN_ROWS)
+            .for_each(|(i, (phi, (dilation, shear)))| {
+                if !sediment[i] {
+                    (*dilation, *shear) = (0.0, (0.0, 0.0));
+                    return;
+                }
+                let norm = strain_rate[i].norm();
+                let number = phases[p.phase[i].0 as usize].material.shear_number(norm, effective[i]).unwrap_or(0.0);
+                let rate = 2.0 * norm;
+                let old = *phi;
+                *phi = s.relaxed_fraction(old, rate, number, dt);
+                // ∇·u_s = −(1/φ) Dφ/Dt over the step.
+                *dilation = (old - *phi) / (old * dt);
+                *shear = (number, rate);
+            });
+        let mut pore_pressure = std::mem::take(&mut self.particles.pore_pressure);
+        let system = PoreSystem {
+            stencil: self.stencil(),
+            sediment: &pore.sediment,
+            liquid: &pore.liquid,
+            solid_fraction: &pore.old_fraction,
+            dt,
+        };
+        pore.iterations = pore.solver.solve(&s, &system, &mut pore_pressure, PORE_TOLERANCE, PORE_MAX_ITERATIONS);
+        self.particles.pore_pressure = pore_pressure;
     }
 
     /// Stage 3, predict: `û = u + Δt (g + f/ρ)` with `f` the explicit viscous term plus

@@ -169,6 +169,9 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Metho
                     let order = r.observed_order();
                     eprintln!("  {:<36} {order:>10.4} ({})", "observed_order", target.describe(order));
                 }
+                if let (Status::NotRun, Some(note)) = (r.status, &r.note) {
+                    eprintln!("  {note}");
+                }
                 let verdict =
                     if r.status == Status::Diverged { "DIVERGED".to_string() } else { r.verdict().to_string() };
                 eprintln!("  {name} [{}] {verdict} in {:.1} s", r.method, r.wall_seconds);
@@ -199,11 +202,16 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Metho
     let count = |v: Verdict| records.iter().filter(|r| r.verdict() == v).count();
     let (passed, failed) = (count(Verdict::Passed), count(Verdict::Failed));
     let (reported, missing) = (count(Verdict::Reported), count(Verdict::ReferenceMissing));
+    let not_run = count(Verdict::NotRun);
     println!("report: {}", report.join("validation.md").display());
-    if reported + missing > 0 {
-        println!("validation: skipped: {reported} reported without a tolerance, {missing} with the reference missing");
+    if reported + missing + not_run > 0 {
+        println!(
+            "validation: skipped: {reported} reported without a tolerance, {missing} with the reference missing, \
+             {not_run} not run in --quick"
+        );
     }
-    let skipped = if reported + missing > 0 { format!(", {} skipped", reported + missing) } else { String::new() };
+    let skipped = reported + missing + not_run;
+    let skipped = if skipped > 0 { format!(", {skipped} skipped") } else { String::new() };
     println!("validation: {passed} passed, {failed} failed{skipped}");
     if failed == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) }
 }

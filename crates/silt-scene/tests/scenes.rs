@@ -168,3 +168,41 @@ fn a_wc_scene_gives_the_parameters_it_runs_with_under_ppe() {
     // Its values are checked as `pressure`'s are, under its own name.
     refused("density_tolerance: 1.0e-5", "density_tolerance: 0.0", "ppe.system", "0 < density_tolerance < 1");
 }
+
+#[test]
+fn the_pore_pressure_module_is_listed_and_its_mistakes_are_named() {
+    let path = root().join("cases/submerged_collapse_dense.ron");
+    let scene = load(&path).unwrap();
+    let built = scene.build().unwrap();
+    let listed = &built.derived.modules;
+    assert!(listed.iter().any(|m| m.starts_with("pore pressure and dilatancy: beads")), "{listed:?}");
+    assert!(built.simulation.particles.carries_pore_state());
+    // A scene without it carries no pore columns.
+    let dam_break = load(&root().join("cases/dam_break.ron")).unwrap().build().unwrap();
+    assert!(!dam_break.simulation.particles.carries_pore_state());
+    let text = std::fs::read_to_string(&path).unwrap();
+    let refused = |from: &str, to: &str, field: &str, why: &str| {
+        assert!(text.contains(from), "{from}");
+        let e = parse_err(&text.replace(from, to));
+        assert_eq!(e.field.as_deref(), Some(field), "{e}");
+        assert!(e.message.contains(why), "{}", e.message);
+    };
+    refused("sediment: \"beads\"", "sediment: \"sand\"", "physics.pore_pressure.sediment", "not one of the fluids");
+    refused("sediment: \"beads\"", "sediment: \"liquid\"", "physics.pore_pressure.sediment", "granular one");
+    refused(
+        "friction_pressure: Effective(pore_fluid: \"liquid\"),",
+        "",
+        "physics.friction_pressure",
+        "needs the submerged form",
+    );
+    refused("initial_fraction: 0.6", "initial_fraction: 1.2", "physics.pore_pressure.initial_fraction", "(0, 1)");
+    refused("compressibility: 1.0e-4", "compressibility: 0.0", "physics.pore_pressure.compressibility", "> 0");
+    refused("dilatancy: 20.0", "dilatancy: -1.0", "physics.pore_pressure.dilatancy", "≥ 0");
+    // A pore-pressure probe needs the module.
+    let start = text.find("        pore_pressure: Some(").unwrap();
+    let end = start + text[start..].find("        ),\n").unwrap() + "        ),\n".len();
+    let without = format!("{}{}", &text[..start], &text[end..]);
+    let e = parse_err(&without);
+    assert_eq!(e.field.as_deref(), Some("probes[1]"), "{e}");
+    assert!(e.message.contains("needs physics.pore_pressure"), "{}", e.message);
+}

@@ -211,6 +211,15 @@ pub struct QuickSettings {
     pub particle_spacing: f64,
     /// End time [s].
     pub end_time: f64,
+    /// The pressure methods the quick run uses (default both): a case that one method cannot
+    /// run within the CI's time is quick-run under the other only, its record for the first
+    /// reported as not run; the full run always uses both.
+    #[serde(default = "all_methods")]
+    pub methods: Vec<Method>,
+}
+
+fn all_methods() -> Vec<Method> {
+    Method::ALL.to_vec()
 }
 
 /// Validation that could not even start or finish.
@@ -310,6 +319,13 @@ fn run_case_in(
     let scene_path = options.root.join(&spec.scene);
     let scene = case_scene(&spec, &scene_path, method, end_time, options)?;
     let method = scene.method();
+    if options.quick && nested.is_none() && !spec.quick.methods.contains(&method) {
+        let why = format!(
+            "not run in --quick under {method}: the case's quick run is {} only (its cost; see validation/{name}/case.ron); --full runs it",
+            spec.quick.methods.iter().map(|m| m.to_string()).collect::<Vec<_>>().join(" and ")
+        );
+        return Ok(Record::not_run(name, method, scene.particle_spacing, &spec, why));
+    }
     let case_dir = options.root.join("validation").join(name);
     let check = spec.check.kind();
     // Reference data first: a case without its reference is not run at all.

@@ -18,6 +18,8 @@ pub enum Status {
     Diverged,
     /// The reference data is absent: not run, never passed.
     ReferenceMissing,
+    /// Not run with this method in a quick validation (the case's `quick.methods`).
+    NotRun,
 }
 
 /// One run of one case with one method: a row of `validation.json`.
@@ -81,6 +83,8 @@ pub enum Verdict {
     Failed,
     /// The case's reference data is absent: not run.
     ReferenceMissing,
+    /// Not run with this method in a quick validation.
+    NotRun,
 }
 
 impl std::fmt::Display for Verdict {
@@ -90,6 +94,7 @@ impl std::fmt::Display for Verdict {
             Verdict::Reported => "reported (no tolerance)",
             Verdict::Failed => "FAILED",
             Verdict::ReferenceMissing => "REFERENCE MISSING",
+            Verdict::NotRun => "not run (quick)",
         })
     }
 }
@@ -99,6 +104,7 @@ impl Record {
     pub fn verdict(&self) -> Verdict {
         match self.status {
             Status::ReferenceMissing => Verdict::ReferenceMissing,
+            Status::NotRun => Verdict::NotRun,
             Status::Diverged => Verdict::Failed,
             Status::Evaluated if !self.passed => Verdict::Failed,
             Status::Evaluated if self.tolerances.keys().all(|k| k == crate::golden::METRIC) => Verdict::Reported,
@@ -131,6 +137,11 @@ impl Record {
                 Some((metric.as_str(), *target, value, target.met_by(value)))
             })
             .collect()
+    }
+
+    /// A record for a case not run with `method` in a quick validation.
+    pub fn not_run(case: &str, method: Method, particle_spacing: f64, spec: &CaseSpec, why: String) -> Record {
+        Record { status: Status::NotRun, ..Record::reference_missing(case, method, particle_spacing, spec, why) }
     }
 
     /// A record for a case whose reference data is absent.
@@ -306,7 +317,7 @@ fn write_charts(dir: &Path, records: &[Record]) -> std::io::Result<String> {
     let mut cases: Vec<&str> = records.iter().map(|r| r.case.as_str()).collect();
     cases.dedup();
     let evaluated = |case: &str| -> Vec<&Record> {
-        records.iter().filter(|r| r.case == case && r.status != Status::ReferenceMissing).collect()
+        records.iter().filter(|r| r.case == case && !matches!(r.status, Status::ReferenceMissing | Status::NotRun)).collect()
     };
     // Accuracy against cost, all cases.
     let mut overview = Chart {
@@ -500,11 +511,12 @@ fn write_summary(md: &mut String, records: &[Record]) {
     let _ = writeln!(
         md,
         "\n## Summary\n\n{} passed, {} failed, {} reported without a tolerance (not counted as passed), {} \
-         reference missing.\n",
+         reference missing, {} not run in this quick validation.\n",
         count(Verdict::Passed),
         count(Verdict::Failed),
         count(Verdict::Reported),
-        count(Verdict::ReferenceMissing)
+        count(Verdict::ReferenceMissing),
+        count(Verdict::NotRun)
     );
     let outcomes: Vec<bool> = records
         .iter()
@@ -579,6 +591,7 @@ pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
                 Verdict::Passed => "yes",
                 Verdict::Reported => "reported (no tolerance)",
                 Verdict::Failed | Verdict::ReferenceMissing => "**no**",
+                Verdict::NotRun => "not run (quick)",
             }
         );
     }

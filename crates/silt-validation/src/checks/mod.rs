@@ -14,6 +14,7 @@ mod layered_hydrostatic;
 mod open_channel;
 mod pressure_sensor;
 pub(crate) mod shared;
+mod submerged_collapse;
 mod variant_serde;
 
 pub use dam_break::DamBreak;
@@ -26,6 +27,7 @@ pub use landslide::Landslide;
 pub use layered_hydrostatic::LayeredHydrostatic;
 pub use open_channel::OpenChannel;
 pub use pressure_sensor::PressureSensor;
+pub use submerged_collapse::SubmergedCollapse;
 
 use crate::{CaseSpec, Figure, RunCost, ValidateOptions, ValidationError, run_scene};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -226,6 +228,8 @@ checks! {
     JetScour(jet_scour::JetScour),
     /// A dam break against Martin & Moyce (1952).
     DamBreak(dam_break::DamBreak),
+    /// A granular column collapsing under a liquid against Rondon et al. (2011).
+    SubmergedCollapse(submerged_collapse::SubmergedCollapse),
 }
 
 #[cfg(test)]

@@ -1,0 +1,220 @@
+//! A granular column collapsing under a viscous liquid against measured fronts, deposit profiles
+//! and base pore pressures (Rondon, Pouliquen & Aussillous 2011).
+
+use super::shared::{dots, line, sim};
+use super::{CaseRun, CheckKind, Evaluation, Table};
+use crate::{ValidationError, metrics};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The submerged collapse of a column of length L0 and height H0 against the wall at
+/// `back_wall_x`, against the measured series:
+/// - the front L(t) (the sediment's `PhaseFront` probe plus half a spacing, the edge of its
+///   last particle) against the measured front: `front_mean_rel_error` (mean |L − L_ref|/L_ref
+///   over the measured times the run reaches), `front_offset_m` (L_ref − L at the first measured
+///   time: the measured series starts about 1 cm ahead of a 6 cm column, see SOURCE.md);
+/// - the deposit surface at each measured time the run reaches: `deposit_rms_over_height_t<t>`
+///   (RMS vertical distance at the measured points over H0), and the last one reached as
+///   `deposit_rms_over_height_last`;
+/// - the final runout L∞ − L0 (the front at the run's end, and the last measured front):
+///   `final_runout_m`, `reference_final_runout_m`, `final_runout_rel_error`; the time to 90 % of
+///   it (`t90_s`, `reference_t90_s`, `t90_rel_error`);
+/// - the base's excess pore pressure (each `PorePressure` probe against the measured series):
+///   `<label>_pore_pressure_extremum_pa` (the value farthest from 0, signed) and its measured
+///   counterpart, `<label>_pore_pressure_sign_right` (1 when both have the same sign) and
+///   `<label>_pore_pressure_rms_over_extremum`;
+/// - with `other_case`, `runout_over_other` (this run's final runout over that case's, in the
+///   same validation, same method).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+pub struct SubmergedCollapse {
+    /// Name of the sediment fluid (its surface column in the profile CSV).
+    pub sediment: String,
+    /// Column length L0 [m].
+    pub column_length: f64,
+    /// Column height H0 [m].
+    pub column_height: f64,
+    /// x of the wall behind the column [m].
+    pub back_wall_x: f64,
+    /// Index of the sediment's `PhaseFront` probe.
+    pub front_probe: usize,
+    /// Measured front: time [s] against length from the back wall, relative to the workspace
+    /// root, in units of `front_unit` metres.
+    pub front: PathBuf,
+    /// Metres per unit of the measured front's length (0.01 for cm).
+    pub front_unit: f64,
+    /// Measured deposit surfaces: `(time [s], file of x [m], y [m])`.
+    pub profiles: Vec<(f64, PathBuf)>,
+    /// The base's measured excess pore pressure, time [s] against Pa.
+    pub pore_pressure: PathBuf,
+    /// `PorePressure` probes compared with it: `(label, probe index)`.
+    pub pore_probes: Vec<(String, usize)>,
+    /// Another case whose final runout this one's is compared with, if any.
+    #[serde(default)]
+    pub other_case: Option<String>,
+}
+
+/// The time at which `series` first reaches `level` (linear between samples), NaN if never.
+fn first_reaching(series: &[(f64, f64)], level: f64) -> f64 {
+    metrics::first_crossing(series, level - 1e-12).unwrap_or(f64::NAN)
+}
+
+/// The value of `series` farthest from zero, signed (NaN when empty).
+fn extremum(series: &[(f64, f64)]) -> f64 {
+    series.iter().map(|p| p.1).fold(f64::NAN, |best, v| if best.is_nan() || v.abs() > best.abs() { v } else { best })
+}
+
+impl SubmergedCollapse {
+    /// The run's front `(t, L)`: the probe's centre plus half a spacing.
+    fn front_series(&self, run: &CaseRun<'_>) -> Vec<(f64, f64)> {
+        let series = &run.main_run().0.series;
+        let half = 0.5 * run.scene.particle_spacing;
+        series.time.iter().zip(&series.values[self.front_probe]).map(|(t, x)| (*t, x + half)).collect()
+    }
+
+    /// The final front of the same method's run of `case` in this validation, from its
+    /// `diagnostics.csv` (the column of the probe `front_probe` there), if it ran.
+    fn other_final_front(&self, run: &CaseRun<'_>, case: &str) -> Option<f64> {
+        let dir = run.options.report_dir.join("runs").join(format!("{case}_{}", run.method));
+        let text = std::fs::read_to_string(dir.join("diagnostics.csv")).ok()?;
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next()?.split(',').collect();
+        let column = header.iter().position(|h| h.starts_with(&format!("probe{}_", self.front_probe)))?;
+        let last = lines.filter(|l| !l.trim().is_empty()).last()?;
+        last.split(',').nth(column)?.trim().parse::<f64>().ok().map(|x| x + 0.5 * run.scene.particle_spacing)
+    }
+}
+
+impl CheckKind for SubmergedCollapse {
+    fn references(&self, root: &Path, _case_dir: &Path) -> Result<Vec<Table>, String> {
+        let mut tables = vec![metrics::read_table(&root.join(&self.front))?];
+        for (_, file) in &self.profiles {
+            tables.push(metrics::read_table(&root.join(file))?);
+        }
+        // The digitised pressure is not in time order.
+        let mut pressure = metrics::read_table(&root.join(&self.pore_pressure))?;
+        pressure.sort_by(|a, b| a.0.total_cmp(&b.0));
+        tables.push(pressure);
+        Ok(tables)
+    }
+
+    fn evaluate(&self, run: &CaseRun<'_>, references: Vec<Table>) -> Result<Evaluation, ValidationError> {
+        let mut out = Evaluation::default();
+        let (outcome, _) = run.main_run();
+        let mut references = references.into_iter();
+        let measured_front: Vec<(f64, f64)> =
+            references.next().unwrap_or_default().into_iter().map(|(t, l)| (t, l * self.front_unit)).collect();
+        let measured_profiles: Vec<Table> = (0..self.profiles.len()).map(|_| references.next().unwrap_or_default()).collect();
+        let measured_pressure = references.next().unwrap_or_default();
+        let values = &mut out.values;
+        let (l0, h0) = (self.column_length, self.column_height);
+        let back = self.back_wall_x;
+
+        // The front against time.
+        let front = self.front_series(run);
+        let end = front.last().map_or(0.0, |p| p.0);
+        let (ts, ls): (Vec<f64>, Vec<f64>) = front.iter().map(|&(t, x)| (t, x - back)).unzip();
+        let errors = metrics::relative_errors(&ts, &ls, &measured_front, end);
+        values.insert("front_mean_rel_error".into(), errors.mean_abs);
+        values.insert("front_mean_signed_error".into(), errors.mean_signed);
+        values.insert("front_points_compared".into(), errors.n_points as f64);
+        if let Some(&(t_first, l_first)) = measured_front.first()
+            && let Some(l) = metrics::interpolate(&ts, &ls, t_first)
+        {
+            values.insert("front_offset_m".into(), l_first - l);
+        }
+
+        // Final runout and the time to 90 % of it.
+        let runout_series: Vec<(f64, f64)> = ts.iter().zip(&ls).map(|(t, l)| (*t, l - l0)).collect();
+        let measured_runout: Vec<(f64, f64)> = measured_front.iter().map(|(t, l)| (*t, l - l0)).collect();
+        let final_runout = runout_series.last().map_or(f64::NAN, |p| p.1);
+        let reference_runout = measured_runout.last().map_or(f64::NAN, |p| p.1);
+        values.insert("final_runout_m".into(), final_runout);
+        values.insert("reference_final_runout_m".into(), reference_runout);
+        values.insert("final_runout_rel_error".into(), (final_runout - reference_runout).abs() / reference_runout);
+        let t90 = first_reaching(&runout_series, 0.9 * final_runout);
+        let reference_t90 = first_reaching(&measured_runout, 0.9 * reference_runout);
+        values.insert("t90_s".into(), t90);
+        values.insert("reference_t90_s".into(), reference_t90);
+        values.insert("t90_rel_error".into(), (t90 - reference_t90).abs() / reference_t90);
+        let reference_front_line: Vec<(f64, f64)> = measured_front.iter().map(|(t, l)| (*t, back + l)).collect();
+        let simulated_front_line: Vec<(f64, f64)> = front.clone();
+        out.figures.push(run.figure(
+            "front",
+            "front against time",
+            "t [s]",
+            "front x [m]",
+            vec![line(sim(run.method, ""), simulated_front_line), dots("Rondon et al. (2011)", reference_front_line)],
+        ));
+
+        // Deposit profiles at the measured times the run reached.
+        let column = format!("{}_surface_m", self.sediment);
+        let phase = run.scene.fluids.iter().position(|f| f.name == self.sediment);
+        let mut last_rms = f64::NAN;
+        for ((time, _), measured) in self.profiles.iter().zip(&measured_profiles) {
+            // Written at the first step at or after the time.
+            let Some(profile) = outcome.profiles.iter().find(|p| p.time >= time - 1e-9 && p.time - time < 0.1) else {
+                continue;
+            };
+            let Some(k) = phase else { continue };
+            let ours: Vec<(f64, f64)> = profile
+                .x
+                .iter()
+                .copied()
+                .zip(profile.top_of_phase[k].iter().copied())
+                .map(|(x, y)| (x, if y.is_finite() { y } else { 0.0 }))
+                .collect();
+            let shifted: Vec<(f64, f64)> = measured.iter().map(|(x, y)| (back + x, *y)).collect();
+            let rms = metrics::rms_vertical_distance(&ours, &shifted) / h0;
+            let t = format!("{time}");
+            values.insert(format!("deposit_rms_over_height_t{t}"), rms);
+            last_rms = rms;
+            out.figures.push(run.figure(
+                &format!("deposit_t{t}"),
+                &format!("deposit surface at t = {t} s (column: {column})"),
+                "x [m]",
+                "y [m]",
+                vec![line(sim(run.method, ""), ours), dots("Rondon et al. (2011)", shifted)],
+            ));
+        }
+        values.insert("deposit_rms_over_height_last".into(), last_rms);
+
+        // The base's excess pore pressure.
+        let series = &outcome.series;
+        if run.scene.physics.pore_pressure.is_none() {
+            out.notes.push(
+                "no pore-pressure module in this scene: the base's excess pore pressure is not modelled".to_string(),
+            );
+        } else {
+            let reference_extremum = extremum(&measured_pressure);
+            let mut lines = vec![dots("Rondon et al. (2011)", measured_pressure.clone())];
+            for (label, probe) in &self.pore_probes {
+                let Some(values_of) = series.values.get(*probe) else { continue };
+                let simulated: Vec<(f64, f64)> = series.time.iter().copied().zip(values_of.iter().copied()).collect();
+                let ours = extremum(&simulated);
+                values.insert(format!("{label}_pore_pressure_extremum_pa"), ours);
+                values.insert(format!("{label}_reference_pore_pressure_extremum_pa"), reference_extremum);
+                let right = ours.signum() == reference_extremum.signum() && ours != 0.0;
+                values.insert(format!("{label}_pore_pressure_sign_right"), if right { 1.0 } else { 0.0 });
+                let (rms, _) = metrics::rms_difference(&simulated, &measured_pressure);
+                values.insert(format!("{label}_pore_pressure_rms_over_extremum"), rms / reference_extremum.abs());
+                lines.push(line(sim(run.method, label), simulated));
+            }
+            out.figures.push(run.figure(
+                "pore_pressure",
+                "excess pore pressure at the base",
+                "t [s]",
+                "p_e [Pa]",
+                lines,
+            ));
+        }
+        if let Some(case) = &self.other_case {
+            match self.other_final_front(run, case) {
+                Some(other_front) => {
+                    values.insert("runout_over_other".into(), final_runout / (other_front - back - l0));
+                }
+                None => out.notes.push(format!("{case} did not run in this validation: no runout comparison")),
+            }
+        }
+        Ok(out)
+    }
+}

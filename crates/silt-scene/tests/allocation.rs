@@ -68,7 +68,13 @@ fn steps_allocate_nothing_once_warm() {
     // The tank at rest (a settled neighbour list), the dam break (particles changing cells
     // and neighbours every step) and the landslide (two phases, μ(I), and under PPE its own
     // MPRGP solve), each pressure method, on one and two threads.
-    for (case, spacing) in [("hydrostatic.ron", 0.05), ("dam_break.ron", 0.05), ("submarine_landslide.ron", 0.05)] {
+    // And the dense submerged collapse: μ(I_v) with the pore-pressure module.
+    for (case, spacing) in [
+        ("hydrostatic.ron", 0.05),
+        ("dam_break.ron", 0.05),
+        ("submarine_landslide.ron", 0.05),
+        ("submerged_collapse_dense.ron", 0.006),
+    ] {
         for method in Method::ALL {
             for threads in [1, 2] {
                 let count = allocations(case, method, spacing, 60, 40, threads);

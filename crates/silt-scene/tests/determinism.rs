@@ -18,12 +18,14 @@ fn state(case: &str, method: Method, spacing: f64, steps: usize, threads: usize)
             sim.step().unwrap();
         }
         let p = &sim.particles;
-        // Ids, so that a different cell order would also show.
+        // Ids, so that a different cell order would also show; the pore state when carried.
+        let pore = |column: &[f64], i: usize| column.get(i).map_or(0, |v| v.to_bits());
         (0..p.len())
             .flat_map(|i| {
                 [p.id[i].0, p.position[i].x.to_bits(), p.position[i].y.to_bits(), p.velocity[i].x.to_bits()]
                     .into_iter()
                     .chain([p.velocity[i].y.to_bits(), p.pressure[i].to_bits()])
+                    .chain([pore(&p.solid_fraction, i), pore(&p.pore_pressure, i)])
             })
             .collect()
     })
@@ -48,5 +50,18 @@ fn two_phase_landslide_with_implicit_viscosity_is_bit_identical_on_one_and_three
                 == state("submarine_landslide.ron", method, 0.03, 20, 3),
             "{method}"
         );
+    }
+}
+
+#[test]
+fn pore_pressure_and_dilatancy_are_bit_identical_on_one_and_three_threads() {
+    // μ(I_v), the pore-pressure solve (its conjugate gradient's sums in fixed chunks), the
+    // dilatancy friction.
+    for method in Method::ALL {
+        let (one, three) = (
+            state("submerged_collapse_dense.ron", method, 0.006, 30, 1),
+            state("submerged_collapse_dense.ron", method, 0.006, 30, 3),
+        );
+        assert!(one == three, "{method}");
     }
 }

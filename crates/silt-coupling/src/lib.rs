@@ -11,6 +11,7 @@
 mod config;
 mod friction;
 mod health;
+mod krylov;
 mod open;
 mod outflow;
 mod pore;

@@ -31,6 +31,7 @@
 //! of underwater granular avalanches. J. Fluid Mech. 633, 115–135. Boyer, F., Guazzelli, É. &
 //! Pouliquen, O. (2011). Unifying suspension and granular rheology. Phys. Rev. Lett. 107, 188301.
 
+use crate::krylov::BlockedCg;
 use serde::{Deserialize, Serialize};
 use silt_math::Real;
 use silt_operators::{Stencil, Weight};
@@ -88,29 +89,12 @@ impl PoreSettings {
     }
 }
 
-/// Rows per block of the matrix-free system (fixed, so that sums do not depend on threads).
-const ROWS: usize = 256;
-
-/// One block's off-diagonal couplings: row `k`'s pairs are `pairs[start[k]..start[k + 1]]`.
-#[derive(Debug, Default)]
-struct Block {
-    start: Vec<u32>,
-    pairs: Vec<(u32, Real)>,
-}
-
 /// Reused buffers of the pore-pressure solve (no allocation once the particle count is steady).
 #[derive(Debug, Default)]
 pub(crate) struct PoreSolver {
     /// Volume dilation rate ∇·u_s of each particle over the step [1/s] (0 outside the sediment).
     pub dilation: Vec<Real>,
-    blocks: Vec<Block>,
-    diag: Vec<Real>,
-    rhs: Vec<Real>,
-    residual: Vec<Real>,
-    preconditioned: Vec<Real>,
-    direction: Vec<Real>,
-    product: Vec<Real>,
-    partial: Vec<[Real; 2]>,
+    system: BlockedCg<Real>,
 }
 
 /// What the solve sees of the particles.
@@ -137,113 +121,33 @@ impl PoreSolver {
         tolerance: Real,
         max_iterations: usize,
     ) -> usize {
-        use rayon::prelude::*;
         let n = pore_pressure.len();
         let s = &system.stencil;
         let scale = 2.0 * silt_math::DIM_REAL / (s.reference.lambda * s.reference.n0);
         let storage = settings.compressibility / system.dt;
         let (sediment, liquid, phi) = (system.sediment, system.liquid, system.solid_fraction);
         let conductivity = |i: usize| settings.permeability(phi[i]) / settings.fluid_viscosity;
-        let n_blocks = n.div_ceil(ROWS);
-        self.blocks.resize_with(n_blocks.max(self.blocks.len()), Block::default);
-        self.diag.resize(n, 0.0);
-        self.rhs.resize(n, 0.0);
         let (old, dilation): (&[Real], &[Real]) = (pore_pressure, &self.dilation);
-        self.blocks[..n_blocks]
-            .par_iter_mut()
-            .zip(self.diag.par_chunks_mut(ROWS).zip(self.rhs.par_chunks_mut(ROWS)))
-            .enumerate()
-            .for_each(|(b, (block, (diag, rhs)))| {
-                block.start.clear();
-                block.pairs.clear();
-                for k in 0..diag.len() {
-                    let i = b * ROWS + k;
-                    block.start.push(block.pairs.len() as u32);
-                    if !sediment[i] {
-                        diag[k] = 1.0;
-                        rhs[k] = 0.0;
-                        continue;
-                    }
-                    let kappa_i = conductivity(i);
-                    let mut sum = 0.0;
-                    s.for_each_pair(i, |j, _, _, w| {
-                        if sediment[j] {
-                            let kappa_j = conductivity(j);
-                            let c = scale * 2.0 * kappa_i * kappa_j / (kappa_i + kappa_j) * w;
-                            sum += c;
-                            block.pairs.push((j as u32, c));
-                        } else if liquid[j] {
-                            // Drained: p_e = 0 at the liquid's particle.
-                            sum += scale * kappa_i * w;
-                        }
-                    });
-                    diag[k] = storage + sum;
-                    rhs[k] = storage * old[i] - dilation[i];
-                }
-                block.start.push(block.pairs.len() as u32);
-            });
-        let blocks = &self.blocks;
-        let apply = |x: &[Real], out: &mut [Real], diag: &[Real]| {
-            out.par_chunks_mut(ROWS).enumerate().for_each(|(b, out)| {
-                let block = &blocks[b];
-                for (k, o) in out.iter_mut().enumerate() {
-                    let i = b * ROWS + k;
-                    let mut y = x[i] * diag[i];
-                    for &(j, c) in &block.pairs[block.start[k] as usize..block.start[k + 1] as usize] {
-                        y -= x[j as usize] * c;
-                    }
-                    *o = y;
-                }
-            });
-        };
-        // Fixed-chunk sums, so that the iterates do not depend on the thread count.
-        let partial = &mut self.partial;
-        let mut dots = |a: &[Real], b: &[Real], c: &[Real], d: &[Real]| -> [Real; 2] {
-            partial.resize(n.div_ceil(ROWS), [0.0; 2]);
-            partial.par_iter_mut().enumerate().for_each(|(k, out)| {
-                let range = k * ROWS..((k + 1) * ROWS).min(n);
-                let mut acc = [0.0; 2];
-                for i in range {
-                    acc[0] += a[i] * b[i];
-                    acc[1] += c[i] * d[i];
-                }
-                *out = acc;
-            });
-            partial.iter().fold([0.0; 2], |t, p| [t[0] + p[0], t[1] + p[1]])
-        };
-        let (diag, rhs) = (&self.diag, &self.rhs);
-        let (r, z, p, q) = (&mut self.residual, &mut self.preconditioned, &mut self.direction, &mut self.product);
-        for v in [&mut *r, &mut *z, &mut *p, &mut *q] {
-            v.resize(n, 0.0);
-        }
-        apply(pore_pressure, q, diag);
-        r.par_iter_mut().zip(rhs.par_iter().zip(q.par_iter())).for_each(|(r, (b, q))| *r = b - q);
-        // Scaled by the diagonal, so that the tolerance reads as one on p_e's own scale.
-        z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r / *d);
-        p.copy_from_slice(z);
-        let [rhs_norm, mut rz] = dots(rhs, rhs, r, z);
-        let target = tolerance * tolerance * rhs_norm.max(Real::MIN_POSITIVE);
-        if dots(r, r, r, r)[0] <= target {
-            return 0;
-        }
-        let mut iterations = 0;
-        while iterations < max_iterations {
-            iterations += 1;
-            apply(p, q, diag);
-            let pq = dots(p, q, p, q)[0];
-            let alpha = if pq > 0.0 { rz / pq } else { 0.0 };
-            pore_pressure.par_iter_mut().zip(p.par_iter()).for_each(|(x, p)| *x += alpha * p);
-            r.par_iter_mut().zip(q.par_iter()).for_each(|(r, q)| *r -= alpha * q);
-            z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r / *d);
-            let [rr, rz_new] = dots(r, r, r, z);
-            if rr <= target {
-                break;
+        self.system.assemble(n, |i, pairs| {
+            if !sediment[i] {
+                return (1.0, 0.0);
             }
-            let beta = if rz > 0.0 { rz_new / rz } else { 0.0 };
-            rz = rz_new;
-            p.par_iter_mut().zip(z.par_iter()).for_each(|(p, z)| *p = z + beta * *p);
-        }
-        iterations
+            let kappa_i = conductivity(i);
+            let mut sum = 0.0;
+            s.for_each_pair(i, |j, _, _, w| {
+                if sediment[j] {
+                    let kappa_j = conductivity(j);
+                    let c = scale * 2.0 * kappa_i * kappa_j / (kappa_i + kappa_j) * w;
+                    sum += c;
+                    pairs.push((j as u32, c));
+                } else if liquid[j] {
+                    // Drained: p_e = 0 at the liquid's particle.
+                    sum += scale * kappa_i * w;
+                }
+            });
+            (storage + sum, storage * old[i] - dilation[i])
+        });
+        self.system.solve(pore_pressure, tolerance, max_iterations)
     }
 }
 
@@ -309,11 +213,8 @@ mod tests {
             }
         }
         let width = columns as Real * l0;
-        let mut search = NeighbourSearch::periodic_x(
-            Vec2::new(0.0, -4.0 * l0),
-            Vec2::new(width, (rows + 1) as Real * l0),
-            2.1 * l0,
-        );
+        let mut search =
+            NeighbourSearch::periodic_x(Vec2::new(0.0, -4.0 * l0), Vec2::new(width, (rows + 1) as Real * l0), 2.1 * l0);
         let mut list = NeighbourList::default();
         search.build(&positions, &mut list);
         let stencil = Stencil { neighbours: &list, positions: &positions, weight, reference };
@@ -322,8 +223,8 @@ mod tests {
         let n = positions.len();
         let phi = vec![0.6; n];
         let rate = 0.05;
-        let mut solver = PoreSolver::default();
-        solver.dilation = sediment.iter().map(|&s| if s { rate } else { 0.0 }).collect();
+        let dilation = sediment.iter().map(|&s| if s { rate } else { 0.0 }).collect();
+        let mut solver = PoreSolver { dilation, ..PoreSolver::default() };
         let system = PoreSystem { stencil, sediment: &sediment, liquid: &liquid, solid_fraction: &phi, dt: 1.0 };
         let mut pore = vec![0.0; n];
         let iterations = solver.solve(&settings, &system, &mut pore, 1e-10, 2000);

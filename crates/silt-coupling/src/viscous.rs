@@ -6,6 +6,7 @@
 //! of sand at rest needs caps of 10³–10⁴ Pa·s, a thousand times the cost. Taken implicitly the
 //! term is unconditionally stable and the cap costs only solver iterations.
 
+use crate::krylov::BlockedCg;
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
 use silt_operators::{Stencil, Weight};
@@ -29,27 +30,11 @@ pub enum ViscousSolver {
     },
 }
 
-/// Rows per block of the pair cache and per fixed chunk of the reductions.
-const ROWS: usize = 256;
-
-#[derive(Debug, Default)]
-struct Block {
-    start: Vec<u32>,
-    /// `(j, Δt s c_ij)` for the fluid neighbours of each row.
-    pairs: Vec<(u32, Real)>,
-}
-
-/// Scratch of the implicit solve, reused from step to step.
+/// Scratch of the implicit solve, reused from step to step: the rows `(j, Δt s c_ij)` for the
+/// fluid neighbours of each, and the conjugate gradient's vectors.
 #[derive(Debug, Default)]
 pub(crate) struct ImplicitViscosity {
-    blocks: Vec<Block>,
-    diag: Vec<Real>,
-    rhs: Vec<Vec2>,
-    residual: Vec<Vec2>,
-    preconditioned: Vec<Vec2>,
-    direction: Vec<Vec2>,
-    product: Vec<Vec2>,
-    partial: Vec<[Real; 4]>,
+    system: BlockedCg<Vec2>,
 }
 
 /// What the caller provides for one solve.
@@ -74,131 +59,35 @@ impl ImplicitViscosity {
         tolerance: Real,
         max_iterations: usize,
     ) -> usize {
-        use rayon::prelude::*;
         let n = velocity.len();
         let s = &system.stencil;
         let scale = 4.0 * silt_math::DIM_REAL / (s.reference.lambda * s.reference.n0);
         let dt = system.dt;
-        let n_blocks = n.div_ceil(ROWS);
-        self.blocks.resize_with(n_blocks.max(self.blocks.len()), Block::default);
-        self.diag.resize(n, 0.0);
-        self.rhs.resize(n, Vec2::zeros());
         let (mu, fluid, rho, ghost) = (system.viscosity, system.fluid, system.density, system.wall_velocity);
         let u_hat: &[Vec2] = velocity;
-        self.blocks[..n_blocks]
-            .par_iter_mut()
-            .zip(self.diag.par_chunks_mut(ROWS).zip(self.rhs.par_chunks_mut(ROWS)))
-            .enumerate()
-            .for_each(|(b, (block, (diag, rhs)))| {
-                block.start.clear();
-                block.pairs.clear();
-                for k in 0..diag.len() {
-                    let i = b * ROWS + k;
-                    block.start.push(block.pairs.len() as u32);
-                    if !fluid[i] {
-                        diag[k] = 1.0;
-                        rhs[k] = u_hat[i];
-                        continue;
-                    }
-                    let (mut sum, mut walls) = (0.0, Vec2::zeros());
-                    s.for_each_pair(i, |j, _, _, w| {
-                        if fluid[j] {
-                            let m = mu[i] + mu[j];
-                            if m > 0.0 {
-                                let c = dt * scale * mu[i] * mu[j] / m * w;
-                                sum += c;
-                                block.pairs.push((j as u32, c));
-                            }
-                        } else {
-                            // A wall pair takes the fluid's viscosity (see `viscous_term`).
-                            let c = dt * scale * 0.5 * mu[i] * w;
-                            sum += c;
-                            walls += ghost[j] * c;
-                        }
-                    });
-                    diag[k] = rho[i] + sum;
-                    rhs[k] = u_hat[i] * rho[i] + walls;
-                }
-                block.start.push(block.pairs.len() as u32);
-            });
-        let blocks = &self.blocks;
-        let apply = |x: &[Vec2], out: &mut [Vec2], diag: &[Real]| {
-            out.par_chunks_mut(ROWS).enumerate().for_each(|(b, out)| {
-                let block = &blocks[b];
-                for (k, o) in out.iter_mut().enumerate() {
-                    let i = b * ROWS + k;
-                    let mut y = x[i] * diag[i];
-                    for &(j, c) in &block.pairs[block.start[k] as usize..block.start[k + 1] as usize] {
-                        y -= x[j as usize] * c;
-                    }
-                    *o = y;
-                }
-            });
-        };
-        // Fixed-chunk sums, so that the iterates do not depend on the thread count.
-        let partial = &mut self.partial;
-        let mut dots = |a: &[Vec2], b: &[Vec2], c: &[Vec2], d: &[Vec2]| -> [Real; 4] {
-            partial.resize(n.div_ceil(ROWS), [0.0; 4]);
-            partial.par_iter_mut().enumerate().for_each(|(k, out)| {
-                let range = k * ROWS..((k + 1) * ROWS).min(n);
-                let mut acc = [0.0; 4];
-                for i in range {
-                    acc[0] += a[i].x * b[i].x;
-                    acc[1] += a[i].y * b[i].y;
-                    acc[2] += c[i].x * d[i].x;
-                    acc[3] += c[i].y * d[i].y;
-                }
-                *out = acc;
-            });
-            partial.iter().fold([0.0; 4], |t, p| [t[0] + p[0], t[1] + p[1], t[2] + p[2], t[3] + p[3]])
-        };
-        let (diag, rhs) = (&self.diag, &self.rhs);
-        let (r, z, p, q) = (&mut self.residual, &mut self.preconditioned, &mut self.direction, &mut self.product);
-        for v in [&mut *r, &mut *z, &mut *p, &mut *q] {
-            v.resize(n, Vec2::zeros());
-        }
-        apply(velocity, q, diag);
-        r.par_iter_mut().zip(rhs.par_iter().zip(q.par_iter())).for_each(|(r, (b, q))| *r = b - q);
-        z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r / *d);
-        p.copy_from_slice(z);
-        let norms = dots(rhs, rhs, r, z);
-        let target = [
-            tolerance * tolerance * norms[0].max(Real::MIN_POSITIVE),
-            tolerance * tolerance * norms[1].max(Real::MIN_POSITIVE),
-        ];
-        let mut rz = [norms[2], norms[3]];
-        let residual_norms = dots(r, r, r, r);
-        if residual_norms[0] <= target[0] && residual_norms[1] <= target[1] {
-            return 0;
-        }
-        let mut iterations = 0;
-        while iterations < max_iterations {
-            iterations += 1;
-            apply(p, q, diag);
-            let pq = dots(p, q, p, q);
-            let alpha = [if pq[0] > 0.0 { rz[0] / pq[0] } else { 0.0 }, if pq[1] > 0.0 { rz[1] / pq[1] } else { 0.0 }];
-            velocity.par_iter_mut().zip(p.par_iter()).for_each(|(x, p)| {
-                x.x += alpha[0] * p.x;
-                x.y += alpha[1] * p.y;
-            });
-            r.par_iter_mut().zip(q.par_iter()).for_each(|(r, q)| {
-                r.x -= alpha[0] * q.x;
-                r.y -= alpha[1] * q.y;
-            });
-            z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r / *d);
-            let sums = dots(r, r, r, z);
-            if sums[0] <= target[0] && sums[1] <= target[1] {
-                break;
+        self.system.assemble(n, |i, pairs| {
+            if !fluid[i] {
+                return (1.0, u_hat[i]);
             }
-            let beta =
-                [if rz[0] > 0.0 { sums[2] / rz[0] } else { 0.0 }, if rz[1] > 0.0 { sums[3] / rz[1] } else { 0.0 }];
-            rz = [sums[2], sums[3]];
-            p.par_iter_mut().zip(z.par_iter()).for_each(|(p, z)| {
-                p.x = z.x + beta[0] * p.x;
-                p.y = z.y + beta[1] * p.y;
+            let (mut sum, mut walls) = (0.0, Vec2::zeros());
+            s.for_each_pair(i, |j, _, _, w| {
+                if fluid[j] {
+                    let m = mu[i] + mu[j];
+                    if m > 0.0 {
+                        let c = dt * scale * mu[i] * mu[j] / m * w;
+                        sum += c;
+                        pairs.push((j as u32, c));
+                    }
+                } else {
+                    // A wall pair takes the fluid's viscosity (see `viscous_term`).
+                    let c = dt * scale * 0.5 * mu[i] * w;
+                    sum += c;
+                    walls += ghost[j] * c;
+                }
             });
-        }
-        iterations
+            (rho[i] + sum, u_hat[i] * rho[i] + walls)
+        });
+        self.system.solve(velocity, tolerance, max_iterations)
     }
 }
 

@@ -159,6 +159,8 @@ pub fn laplacian_least_squares<W: Weight>(stencil: &Stencil<'_, W>, field: &[Rea
         let Some(cholesky) = moments.cholesky() else { return plain_sum * plain };
         let pivots = cholesky.l_dirty().diagonal();
         let (least, largest) = (pivots.min(), pivots.max());
+        // Written negated so that a NaN pivot also falls back to the plain operator.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(least * least >= MIN_PIVOT_RATIO * largest * largest) {
             return plain_sum * plain;
         }

@@ -63,6 +63,31 @@ fn regularised_inverse_shear_rate(strain_rate_norm: Real, regularisation: Real) 
     }
 }
 
+/// `μ_s + (μ_2 − μ_s)/(X0/X + 1)`: friction rising from μ_s at X = 0 to μ_2 as the shear number X
+/// grows, halfway at X0 (the form of both μ(I) and μ(I_v)).
+#[inline]
+fn saturating_friction(mu_s: Real, mu_2: Real, halfway: Real, number: Real) -> Real {
+    if number <= 0.0 {
+        return mu_s;
+    }
+    mu_s + (mu_2 - mu_s) / (halfway / number + 1.0)
+}
+
+/// A shear number `f(γ̇, p)` at γ̇ = 2‖E‖ and p ≥ 0 (negative p taken as 0): 0 without shear,
+/// infinite with shear and no pressure.
+#[inline]
+fn shear_number(strain_rate_norm: Real, pressure: Real, f: impl FnOnce(Real, Real) -> Real) -> Real {
+    let p = pressure.max(0.0);
+    let shear_rate = 2.0 * strain_rate_norm;
+    if shear_rate == 0.0 {
+        return 0.0;
+    }
+    if p == 0.0 {
+        return Real::INFINITY;
+    }
+    f(shear_rate, p)
+}
+
 /// Bingham plastic with Papanastasiou's regularisation (Papanastasiou 1987):
 /// `η = μ_p + τ_y (1 − exp(−m‖E‖)) / (2‖E‖)`, capped at `max_viscosity`. In simple shear the
 /// stress is `τ_y + μ_p γ̇` once `m γ̇ ≫ 1`.
@@ -184,24 +209,15 @@ impl MuI {
     /// The friction coefficient μ(I).
     #[inline]
     pub fn friction(&self, inertial_number: Real) -> Real {
-        if inertial_number <= 0.0 {
-            return self.mu_s;
-        }
-        self.mu_s + (self.mu_2 - self.mu_s) / (self.i0 / inertial_number + 1.0)
+        saturating_friction(self.mu_s, self.mu_2, self.i0, inertial_number)
     }
 
     /// The inertial number `I = 2‖E‖ d / sqrt(p/ρ_s)` (infinite at p = 0 with shear).
     #[inline]
     pub fn inertial_number(&self, strain_rate_norm: Real, pressure: Real) -> Real {
-        let p = pressure.max(0.0);
-        let shear_rate = 2.0 * strain_rate_norm;
-        if shear_rate == 0.0 {
-            return 0.0;
-        }
-        if p == 0.0 {
-            return Real::INFINITY;
-        }
-        shear_rate * self.grain_diameter / (p / self.grain_density).sqrt()
+        shear_number(strain_rate_norm, pressure, |shear_rate, p| {
+            shear_rate * self.grain_diameter / (p / self.grain_density).sqrt()
+        })
     }
 
     /// Glass beads of Jop, Forterre & Pouliquen (2006): μ_s = tan 20.9° = 0.38186,
@@ -280,9 +296,9 @@ impl Rheology for MuI {
 /// `μ(I_v) = μ_s + (μ_2 − μ_s)/(1 + I0/I_v) + I_v + (5/2) φ_m I_v^{1/2}`, so the shear stress
 /// `τ = μ(I_v) p'` is the contact friction `μ_c(I_v) p'` plus the hydrodynamic part
 /// `η_f γ̇ + (5/2) φ_m sqrt(η_f γ̇ p')`. Written as an effective viscosity with the
-/// regularisation of [`MuI`]: `η = (μ_c p' + (5/2) φ_m sqrt(η_f γ̇ p')) (1 − exp(−m‖E‖))/(2‖E‖)
-/// + η_f`, capped at `max_viscosity`. At p' = 0 the mixture keeps the liquid's viscosity and no
-/// strength.
+/// regularisation of [`MuI`]:
+/// `η = η_f + (μ_c p' + (5/2) φ_m sqrt(η_f γ̇ p')) (1 − exp(−m‖E‖))/(2‖E‖)`, capped at
+/// `max_viscosity`. At p' = 0 the mixture keeps the liquid's viscosity and no strength.
 ///
 /// The same fit gives the solid fraction of steady shear, `φ_eq(I_v) = φ_m / (1 + I_v^{1/2})`
 /// ([`equilibrium_fraction`](Self::equilibrium_fraction)): the state a dilatant or contracting
@@ -313,10 +329,7 @@ impl MuIv {
     /// The contact friction `μ_c(I_v) = μ_s + (μ_2 − μ_s)/(1 + I0/I_v)` (μ_s at I_v = 0).
     #[inline]
     pub fn contact_friction(&self, viscous_number: Real) -> Real {
-        if viscous_number <= 0.0 {
-            return self.mu_s;
-        }
-        self.mu_s + (self.mu_2 - self.mu_s) / (self.i0 / viscous_number + 1.0)
+        saturating_friction(self.mu_s, self.mu_2, self.i0, viscous_number)
     }
 
     /// The whole friction coefficient `μ(I_v) = μ_c(I_v) + I_v + (5/2) φ_m I_v^{1/2}`.
@@ -329,15 +342,7 @@ impl MuIv {
     /// The viscous number `I_v = η_f 2‖E‖ / p'` (infinite at p' = 0 with shear, 0 without).
     #[inline]
     pub fn viscous_number(&self, strain_rate_norm: Real, pressure: Real) -> Real {
-        let p = pressure.max(0.0);
-        let shear_rate = 2.0 * strain_rate_norm;
-        if shear_rate == 0.0 {
-            return 0.0;
-        }
-        if p == 0.0 {
-            return Real::INFINITY;
-        }
-        self.fluid_viscosity * shear_rate / p
+        shear_number(strain_rate_norm, pressure, |shear_rate, p| self.fluid_viscosity * shear_rate / p)
     }
 
     /// The solid fraction of steady shear at viscous number I_v: `φ_m / (1 + I_v^{1/2})`.

@@ -488,7 +488,9 @@ mod tests {
         let mut state = sim.state();
         // The pore state's columns come back too (this scene does not carry them itself).
         state.particles.carry_pore_state();
-        for (k, (phi, p)) in state.particles.solid_fraction.iter_mut().zip(&mut state.particles.pore_pressure).enumerate() {
+        for (k, (phi, p)) in
+            state.particles.solid_fraction.iter_mut().zip(&mut state.particles.pore_pressure).enumerate()
+        {
             (*phi, *p) = (0.5 + 1e-4 * k as Real, -3.0 * k as Real);
         }
         let runner = RunnerState {
@@ -527,7 +529,8 @@ mod tests {
         assert_eq!(a.carries_evolved_number_density(), b.carries_evolved_number_density());
         assert_eq!(a.evolved_number_density.len(), b.evolved_number_density.len());
         assert_eq!(a.carries_pore_state(), b.carries_pore_state());
-        let same = |x: &[Real], y: &[Real]| x.len() == y.len() && x.iter().zip(y).all(|(x, y)| x.to_bits() == y.to_bits());
+        let same =
+            |x: &[Real], y: &[Real]| x.len() == y.len() && x.iter().zip(y).all(|(x, y)| x.to_bits() == y.to_bits());
         assert!(same(&a.solid_fraction, &b.solid_fraction) && same(&a.pore_pressure, &b.pore_pressure));
         assert!(
             a.evolved_number_density.iter().zip(&b.evolved_number_density).all(|(x, y)| x.to_bits() == y.to_bits())

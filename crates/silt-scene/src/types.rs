@@ -511,6 +511,23 @@ fn positive(field: &str, value: f64, unit: &str, out: &mut Vec<Invalid>) {
     }
 }
 
+/// The problems of a frictional law's `(mu_s, mu_2, i0)` in `fluids[k]`: μ_s > 0, μ_2 > μ_s,
+/// I0 > 0, each with its hint.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
+fn friction_coefficients(
+    k: usize,
+    (mu_s, mu_2, i0): (f64, f64, f64),
+    mu_s_hint: &str,
+    i0_hint: &str,
+    out: &mut Vec<Invalid>,
+) {
+    positive(&format!("fluids[{k}].mu_s"), mu_s, mu_s_hint, out);
+    if !(mu_2 > mu_s && mu_2.is_finite()) {
+        out.push(Invalid::new(format!("fluids[{k}].mu_2"), format!("must be finite and > mu_s = {mu_s} (got {mu_2})")));
+    }
+    positive(&format!("fluids[{k}].i0"), i0, i0_hint, out);
+}
+
 fn non_negative(field: &str, value: f64, unit: &str, out: &mut Vec<Invalid>) {
     if !(value >= 0.0 && value.is_finite()) {
         out.push(Invalid::new(field, format!("must be finite and ≥ 0 {unit} (got {value})")));
@@ -551,7 +568,11 @@ impl Scene {
             )),
             Some(f) if !matches!(f.rheology, Material::MuI(_) | Material::MuIv(_)) => out.push(Invalid::new(
                 "physics.pore_pressure.sediment",
-                format!("`{}` has a {} law: the dilatancy needs a granular one, MuI or MuIv", f.name, f.rheology.name()),
+                format!(
+                    "`{}` has a {} law: the dilatancy needs a granular one, MuI or MuIv",
+                    f.name,
+                    f.rheology.name()
+                ),
             )),
             Some(_) => {}
         }
@@ -696,14 +717,13 @@ impl Scene {
                     positive(&format!("fluids[{k}].max_viscosity"), h.max_viscosity, "[Pa·s]", out);
                 }
                 Material::MuI(m) => {
-                    positive(&format!("fluids[{k}].mu_s"), m.mu_s, "(tan of the static friction angle)", out);
-                    if !(m.mu_2 > m.mu_s && m.mu_2.is_finite()) {
-                        out.push(Invalid::new(
-                            format!("fluids[{k}].mu_2"),
-                            format!("must be finite and > mu_s = {} (got {})", m.mu_s, m.mu_2),
-                        ));
-                    }
-                    positive(&format!("fluids[{k}].i0"), m.i0, "(0.279 for glass beads)", out);
+                    friction_coefficients(
+                        k,
+                        (m.mu_s, m.mu_2, m.i0),
+                        "(tan of the static friction angle)",
+                        "(0.279 for glass beads)",
+                        out,
+                    );
                     positive(&format!("fluids[{k}].grain_diameter"), m.grain_diameter, "[m]", out);
                     positive(&format!("fluids[{k}].grain_density"), m.grain_density, "[kg/m³]", out);
                     positive(&format!("fluids[{k}].regularisation"), m.regularisation, "[s]", out);
@@ -719,14 +739,13 @@ impl Scene {
                     }
                 }
                 Material::MuIv(m) => {
-                    positive(&format!("fluids[{k}].mu_s"), m.mu_s, "(Boyer et al. 2011: 0.32)", out);
-                    if !(m.mu_2 > m.mu_s && m.mu_2.is_finite()) {
-                        out.push(Invalid::new(
-                            format!("fluids[{k}].mu_2"),
-                            format!("must be finite and > mu_s = {} (got {})", m.mu_s, m.mu_2),
-                        ));
-                    }
-                    positive(&format!("fluids[{k}].i0"), m.i0, "(Boyer et al. 2011: 0.005)", out);
+                    friction_coefficients(
+                        k,
+                        (m.mu_s, m.mu_2, m.i0),
+                        "(Boyer et al. 2011: 0.32)",
+                        "(Boyer et al. 2011: 0.005)",
+                        out,
+                    );
                     positive(&format!("fluids[{k}].fluid_viscosity"), m.fluid_viscosity, "[Pa·s]", out);
                     if !(m.max_solid_fraction > 0.0 && m.max_solid_fraction < 1.0) {
                         out.push(Invalid::new(

@@ -104,8 +104,9 @@ pub fn first_crossing(series: &[(f64, f64)], level: f64) -> Option<f64> {
 /// The time average of the series over `[lo, hi]` (trapezoidal rule on the samples, the ends
 /// interpolated), so that uneven sampling does not weigh; NaN where the series does not cover
 /// the interval.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
 pub fn time_average(series: &[(f64, f64)], lo: f64, hi: f64) -> f64 {
-    // First, so that a NaN bound (no arrival) gives NaN.
+    // First, so that a NaN bound (no arrival) gives NaN: `!(hi > lo)` is true for a NaN.
     if !(hi > lo) {
         return f64::NAN;
     }

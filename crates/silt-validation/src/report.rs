@@ -317,7 +317,10 @@ fn write_charts(dir: &Path, records: &[Record]) -> std::io::Result<String> {
     let mut cases: Vec<&str> = records.iter().map(|r| r.case.as_str()).collect();
     cases.dedup();
     let evaluated = |case: &str| -> Vec<&Record> {
-        records.iter().filter(|r| r.case == case && !matches!(r.status, Status::ReferenceMissing | Status::NotRun)).collect()
+        records
+            .iter()
+            .filter(|r| r.case == case && !matches!(r.status, Status::ReferenceMissing | Status::NotRun))
+            .collect()
     };
     // Accuracy against cost, all cases.
     let mut overview = Chart {

@@ -193,8 +193,12 @@ impl Modules {
             }
             None => None,
         };
-        let flow_viscosity = follows_flow
-            .then(|| FlowViscosity { turbulence: params.turbulence, friction, pore, strain_rate: Vec::new() });
+        let flow_viscosity = follows_flow.then(|| FlowViscosity {
+            turbulence: params.turbulence,
+            friction,
+            pore,
+            strain_rate: Vec::new(),
+        });
         let implicit_viscosity = match params.viscous_solver {
             ViscousSolver::Implicit { tolerance, max_iterations } if modules => {
                 Some(ImplicitStage { tolerance, max_iterations, solver: ImplicitViscosity::default() })

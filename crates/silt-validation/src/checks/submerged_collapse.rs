@@ -79,7 +79,7 @@ impl SubmergedCollapse {
         let mut lines = text.lines();
         let header: Vec<&str> = lines.next()?.split(',').collect();
         let column = header.iter().position(|h| h.starts_with(&format!("probe{}_", self.front_probe)))?;
-        let last = lines.filter(|l| !l.trim().is_empty()).last()?;
+        let last = lines.rfind(|l| !l.trim().is_empty())?;
         last.split(',').nth(column)?.trim().parse::<f64>().ok().map(|x| x + 0.5 * run.scene.particle_spacing)
     }
 }
@@ -103,7 +103,8 @@ impl CheckKind for SubmergedCollapse {
         let mut references = references.into_iter();
         let measured_front: Vec<(f64, f64)> =
             references.next().unwrap_or_default().into_iter().map(|(t, l)| (t, l * self.front_unit)).collect();
-        let measured_profiles: Vec<Table> = (0..self.profiles.len()).map(|_| references.next().unwrap_or_default()).collect();
+        let measured_profiles: Vec<Table> =
+            (0..self.profiles.len()).map(|_| references.next().unwrap_or_default()).collect();
         let measured_pressure = references.next().unwrap_or_default();
         let values = &mut out.values;
         let (l0, h0) = (self.column_length, self.column_height);

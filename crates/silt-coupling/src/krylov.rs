@@ -1,0 +1,196 @@
+//! Matrix-free Jacobi-preconditioned conjugate gradients over a per-solve pair cache, for the
+//! implicit systems of the step whose matrix is `A = D − C`: a positive diagonal `D` and
+//! non-negative symmetric couplings `C` between neighbours (the implicit viscous term, the pore
+//! pressure's Darcy drainage). The unknown may be a scalar or a vector whose components are
+//! independent systems with the same matrix (each gets its own step lengths).
+//!
+//! Rows are cached in fixed blocks and every reduction sums fixed chunks in a fixed order, so
+//! that the iterates do not depend on the thread count.
+
+use rayon::prelude::*;
+use silt_math::{Real, Vec2};
+
+/// Rows per block of the pair cache and per fixed chunk of the reductions.
+const ROWS: usize = 256;
+
+/// An unknown of the solve: one value per row, with `N` (1 or 2) independent components.
+pub(crate) trait Unknown: Copy + Default + Send + Sync {
+    /// Number of independent components (at most 2).
+    const N: usize;
+    /// Component `c`.
+    fn get(&self, c: usize) -> Real;
+    /// `self · s`, component by component.
+    fn scaled(self, s: Real) -> Self;
+    /// `self / d`, component by component.
+    fn divided(self, d: Real) -> Self;
+    /// `self − other`.
+    fn minus(self, other: Self) -> Self;
+    /// `self + a ⊙ other` with one factor per component.
+    fn plus_scaled(self, a: [Real; 2], other: Self) -> Self;
+}
+
+impl Unknown for Real {
+    const N: usize = 1;
+    #[inline]
+    fn get(&self, _c: usize) -> Real {
+        *self
+    }
+    #[inline]
+    fn scaled(self, s: Real) -> Self {
+        self * s
+    }
+    #[inline]
+    fn divided(self, d: Real) -> Self {
+        self / d
+    }
+    #[inline]
+    fn minus(self, other: Self) -> Self {
+        self - other
+    }
+    #[inline]
+    fn plus_scaled(self, a: [Real; 2], other: Self) -> Self {
+        self + a[0] * other
+    }
+}
+
+impl Unknown for Vec2 {
+    const N: usize = 2;
+    #[inline]
+    fn get(&self, c: usize) -> Real {
+        self[c]
+    }
+    #[inline]
+    fn scaled(self, s: Real) -> Self {
+        self * s
+    }
+    #[inline]
+    fn divided(self, d: Real) -> Self {
+        self / d
+    }
+    #[inline]
+    fn minus(self, other: Self) -> Self {
+        self - other
+    }
+    #[inline]
+    fn plus_scaled(self, a: [Real; 2], other: Self) -> Self {
+        Vec2::new(self.x + a[0] * other.x, self.y + a[1] * other.y)
+    }
+}
+
+/// One block's couplings: row `k`'s pairs `(j, c_ij)` are `pairs[start[k]..start[k + 1]]`.
+#[derive(Debug, Default)]
+struct Block {
+    start: Vec<u32>,
+    pairs: Vec<(u32, Real)>,
+}
+
+/// The cached system and the solver's vectors, reused from step to step (no allocation once
+/// the particle count is steady).
+#[derive(Debug, Default)]
+pub(crate) struct BlockedCg<T> {
+    blocks: Vec<Block>,
+    diag: Vec<Real>,
+    rhs: Vec<T>,
+    residual: Vec<T>,
+    preconditioned: Vec<T>,
+    direction: Vec<T>,
+    product: Vec<T>,
+    partial: Vec<[Real; 4]>,
+}
+
+impl<T: Unknown> BlockedCg<T> {
+    /// Caches the system of `n` rows: `row(i, pairs)` pushes row i's couplings `(j, c_ij)` (the
+    /// matrix entry is `−c_ij`) and returns its diagonal and right-hand side.
+    pub(crate) fn assemble(&mut self, n: usize, row: impl Fn(usize, &mut Vec<(u32, Real)>) -> (Real, T) + Sync) {
+        let n_blocks = n.div_ceil(ROWS);
+        self.blocks.resize_with(n_blocks.max(self.blocks.len()), Block::default);
+        self.diag.resize(n, 0.0);
+        self.rhs.resize(n, T::default());
+        self.blocks[..n_blocks]
+            .par_iter_mut()
+            .zip(self.diag.par_chunks_mut(ROWS).zip(self.rhs.par_chunks_mut(ROWS)))
+            .enumerate()
+            .for_each(|(b, (block, (diag, rhs)))| {
+                block.start.clear();
+                block.pairs.clear();
+                for k in 0..diag.len() {
+                    block.start.push(block.pairs.len() as u32);
+                    (diag[k], rhs[k]) = row(b * ROWS + k, &mut block.pairs);
+                }
+                block.start.push(block.pairs.len() as u32);
+            });
+    }
+
+    /// Solves the assembled system for `x` (in: the first guess) to a relative residual
+    /// `‖r‖ ≤ tolerance ‖b‖` in every component; returns the iterations (reaching
+    /// `max_iterations` is not an error: `x` is the last iterate).
+    pub(crate) fn solve(&mut self, x: &mut [T], tolerance: Real, max_iterations: usize) -> usize {
+        let n = x.len();
+        let blocks = &self.blocks;
+        let apply = |x: &[T], out: &mut [T], diag: &[Real]| {
+            out.par_chunks_mut(ROWS).enumerate().for_each(|(b, out)| {
+                let block = &blocks[b];
+                for (k, o) in out.iter_mut().enumerate() {
+                    let i = b * ROWS + k;
+                    let mut y = x[i].scaled(diag[i]);
+                    for &(j, c) in &block.pairs[block.start[k] as usize..block.start[k + 1] as usize] {
+                        y = y.minus(x[j as usize].scaled(c));
+                    }
+                    *o = y;
+                }
+            });
+        };
+        // Fixed-chunk sums of a·b and c·d per component, so that the iterates do not depend on
+        // the thread count.
+        let partial = &mut self.partial;
+        let mut dots = |a: &[T], b: &[T], c: &[T], d: &[T]| -> ([Real; 2], [Real; 2]) {
+            partial.resize(n.div_ceil(ROWS), [0.0; 4]);
+            partial.par_iter_mut().enumerate().for_each(|(k, out)| {
+                let range = k * ROWS..((k + 1) * ROWS).min(n);
+                let mut acc = [0.0; 4];
+                for i in range {
+                    for m in 0..T::N {
+                        acc[m] += a[i].get(m) * b[i].get(m);
+                        acc[2 + m] += c[i].get(m) * d[i].get(m);
+                    }
+                }
+                *out = acc;
+            });
+            let t = partial.iter().fold([0.0; 4], |t, p| [t[0] + p[0], t[1] + p[1], t[2] + p[2], t[3] + p[3]]);
+            ([t[0], t[1]], [t[2], t[3]])
+        };
+        let (diag, rhs) = (&self.diag, &self.rhs);
+        let (r, z, p, q) = (&mut self.residual, &mut self.preconditioned, &mut self.direction, &mut self.product);
+        for v in [&mut *r, &mut *z, &mut *p, &mut *q] {
+            v.resize(n, T::default());
+        }
+        apply(x, q, diag);
+        r.par_iter_mut().zip(rhs.par_iter().zip(q.par_iter())).for_each(|(r, (b, q))| *r = b.minus(*q));
+        z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r.divided(*d));
+        p.copy_from_slice(z);
+        let (norms, mut rz) = dots(rhs, rhs, r, z);
+        let target = norms.map(|b| tolerance * tolerance * b.max(Real::MIN_POSITIVE));
+        let converged = |rr: [Real; 2]| (0..T::N).all(|m| rr[m] <= target[m]);
+        if converged(dots(r, r, r, r).0) {
+            return 0;
+        }
+        let mut iterations = 0;
+        while iterations < max_iterations {
+            iterations += 1;
+            apply(p, q, diag);
+            let (pq, _) = dots(p, q, p, q);
+            let alpha = [0, 1].map(|m| if pq[m] > 0.0 { rz[m] / pq[m] } else { 0.0 });
+            x.par_iter_mut().zip(p.par_iter()).for_each(|(x, p)| *x = x.plus_scaled(alpha, *p));
+            r.par_iter_mut().zip(q.par_iter()).for_each(|(r, q)| *r = r.plus_scaled(alpha.map(|a| -a), *q));
+            z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r.divided(*d));
+            let (rr, rz_new) = dots(r, r, r, z);
+            if converged(rr) {
+                break;
+            }
+            let beta = [0, 1].map(|m| if rz[m] > 0.0 { rz_new[m] / rz[m] } else { 0.0 });
+            rz = rz_new;
+            p.par_iter_mut().zip(z.par_iter()).for_each(|(p, z)| *p = z.plus_scaled(beta, *p));
+        }
+        iterations
+    }
+}

@@ -15,7 +15,9 @@ use std::path::{Path, PathBuf};
 ///   time: the measured series starts about 1 cm ahead of a 6 cm column, see SOURCE.md);
 /// - the deposit surface at each measured time the run reaches: `deposit_rms_over_height_t<t>`
 ///   (RMS vertical distance at the measured points over H0), and the last one reached as
-///   `deposit_rms_over_height_last`;
+///   `deposit_rms_over_height_last`; where each deposit is at least one spacing thick
+///   (`resolved_front_t<t>_m`, `reference_resolved_front_t<t>_m`,
+///   `resolved_front_rel_error_t<t>`): the front as far as the run's spacing can resolve it;
 /// - the final runout L∞ − L0 (the front at the run's end, and the last measured front):
 ///   `final_runout_m`, `reference_final_runout_m`, `final_runout_rel_error`; the time to 90 % of
 ///   it (`t90_s`, `reference_t90_s`, `t90_rel_error`);
@@ -56,6 +58,11 @@ pub struct SubmergedCollapse {
 /// The time at which `series` first reaches `level` (linear between samples), NaN if never.
 fn first_reaching(series: &[(f64, f64)], level: f64) -> f64 {
     metrics::first_crossing(series, level - 1e-12).unwrap_or(f64::NAN)
+}
+
+/// The largest x at which the profile is at least `thickness` high (NaN if nowhere).
+fn thick_until(profile: &[(f64, f64)], thickness: f64) -> f64 {
+    profile.iter().filter(|p| p.1 >= thickness * (1.0 - 1e-9)).map(|p| p.0).fold(f64::NAN, f64::max)
 }
 
 /// The value of `series` farthest from zero, signed (NaN when empty).
@@ -168,6 +175,16 @@ impl CheckKind for SubmergedCollapse {
             let rms = metrics::rms_vertical_distance(&ours, &shifted) / h0;
             let t = format!("{time}");
             values.insert(format!("deposit_rms_over_height_t{t}"), rms);
+            // Where each deposit is at least one spacing thick: what a run at this spacing can
+            // resolve of a front whose last centimetres are a few grains thick.
+            let spacing = run.scene.particle_spacing;
+            let (sim_edge, measured_edge) = (thick_until(&ours, spacing), thick_until(&shifted, spacing));
+            values.insert(format!("resolved_front_t{t}_m"), sim_edge - back);
+            values.insert(format!("reference_resolved_front_t{t}_m"), measured_edge - back);
+            values.insert(
+                format!("resolved_front_rel_error_t{t}"),
+                (sim_edge - measured_edge).abs() / (measured_edge - back),
+            );
             last_rms = rms;
             out.figures.push(run.figure(
                 &format!("deposit_t{t}"),

@@ -90,10 +90,8 @@ struct PoreStage {
     liquid: Vec<bool>,
     /// Solid fraction at the start of the step.
     old_fraction: Vec<Real>,
-    /// The shear number X and rate γ̇ of each particle at x^k.
-    shear: Vec<(Real, Real)>,
-    /// Iterations of the last solve.
-    iterations: usize,
+    /// The shear number X of each particle at x^k (I_v or I).
+    shear_number: Vec<Real>,
 }
 
 /// Relative residual of the pore-pressure solve.
@@ -187,8 +185,7 @@ impl Modules {
                     sediment: Vec::new(),
                     liquid: Vec::new(),
                     old_fraction: Vec::new(),
-                    shear: Vec::new(),
-                    iterations: 0,
+                    shear_number: Vec::new(),
                 })
             }
             None => None,
@@ -298,8 +295,11 @@ impl Simulation {
 
     /// Stage 3, the flow-dependent viscosity (switched on by a strain-rate law or turbulence):
     /// the effective viscosity of every fluid particle from its corrected strain rate and its
-    /// friction pressure at x^k, the material's law plus `ρ ν_t` when turbulence is on.
-    /// Boundary particles keep theirs (a fluid–wall pair uses the fluid's, see `viscous_term`).
+    /// friction pressure at x^k, the material's law plus `ρ ν_t` when turbulence is on. With the
+    /// pore-pressure module the friction pressure is less the excess pore pressure, the
+    /// sediment's friction gains tan ψ, and the pore state advances over the step `dt`
+    /// (`update_pore_state`). Boundary particles keep theirs (a fluid–wall pair uses the
+    /// fluid's, see `viscous_term`).
     pub(super) fn update_viscosity(&mut self, dt: Real) {
         let Some(mut stage) = self.modules.flow_viscosity.take() else { return };
         let n = self.particles.len();
@@ -335,7 +335,7 @@ impl Simulation {
         };
         // The dilatancy friction tan ψ of the packing at the start of the step (0 without the
         // pore module).
-        let dilatancy = stage.pore.as_ref().map(|pore| (pore.settings, &pore.old_fraction, &pore.shear));
+        let dilatancy = stage.pore.as_ref().map(|pore| (pore.settings, &pore.old_fraction, &pore.shear_number));
         self.max_kinematic_viscosity = p
             .viscosity
             .par_iter_mut()
@@ -352,8 +352,8 @@ impl Simulation {
                 let eddy = turbulence.map_or(0.0, |t| rho * t.eddy_viscosity(norm, l0));
                 let material = &phases[phase.0 as usize].material;
                 *mu = match dilatancy {
-                    Some((s, phi, shear)) if phase.0 == s.sediment_phase => {
-                        let tan_psi = s.dilatancy_friction(phi[i], shear[i].0);
+                    Some((s, phi, number)) if phase.0 == s.sediment_phase => {
+                        let tan_psi = s.dilatancy_friction(phi[i], number[i]);
                         material.effective_viscosity_with(norm, *pressure, tan_psi)
                     }
                     _ => material.effective_viscosity(norm, *pressure),
@@ -385,18 +385,18 @@ impl Simulation {
         }
         pore.old_fraction.clear();
         pore.old_fraction.extend_from_slice(&p.solid_fraction);
-        pore.shear.resize(n, (0.0, 0.0));
+        pore.shear_number.resize(n, 0.0);
         pore.solver.dilation.resize(n, 0.0);
         let phases = &self.phases;
         let sediment = &pore.sediment;
         p.solid_fraction
             .par_iter_mut()
-            .zip(pore.solver.dilation.par_iter_mut().zip(pore.shear.par_iter_mut()))
+            .zip(pore.solver.dilation.par_iter_mut().zip(pore.shear_number.par_iter_mut()))
             .enumerate()
             .with_min_len(MIN_ROWS)
-            .for_each(|(i, (phi, (dilation, shear)))| {
+            .for_each(|(i, (phi, (dilation, shear_number)))| {
                 if !sediment[i] {
-                    (*dilation, *shear) = (0.0, (0.0, 0.0));
+                    (*dilation, *shear_number) = (0.0, 0.0);
                     return;
                 }
                 let norm = strain_rate[i].norm();
@@ -406,7 +406,7 @@ impl Simulation {
                 *phi = s.relaxed_fraction(old, rate, number, dt);
                 // ∇·u_s = −(1/φ) Dφ/Dt over the step.
                 *dilation = (old - *phi) / (old * dt);
-                *shear = (number, rate);
+                *shear_number = number;
             });
         let mut pore_pressure = std::mem::take(&mut self.particles.pore_pressure);
         let system = PoreSystem {
@@ -416,7 +416,8 @@ impl Simulation {
             solid_fraction: &pore.old_fraction,
             dt,
         };
-        pore.iterations = pore.solver.solve(&s, &system, &mut pore_pressure, PORE_TOLERANCE, PORE_MAX_ITERATIONS);
+        // Reaching the limit is not an error: the step goes on with the last iterate.
+        pore.solver.solve(&s, &system, &mut pore_pressure, PORE_TOLERANCE, PORE_MAX_ITERATIONS);
         self.particles.pore_pressure = pore_pressure;
     }
 

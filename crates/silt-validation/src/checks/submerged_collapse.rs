@@ -158,6 +158,8 @@ impl CheckKind for SubmergedCollapse {
         let column = format!("{}_surface_m", self.sediment);
         let phase = run.scene.fluids.iter().position(|f| f.name == self.sediment);
         let mut last_rms = f64::NAN;
+        // Every measured time in one chart as well, each time's pair in its own colour.
+        let mut all_times = Vec::new();
         for ((time, _), measured) in self.profiles.iter().zip(&measured_profiles) {
             // Written at the first step at or after the time.
             let Some(profile) = outcome.profiles.iter().find(|p| p.time >= time - 1e-9 && p.time - time < 0.1) else {
@@ -186,12 +188,23 @@ impl CheckKind for SubmergedCollapse {
                 (sim_edge - measured_edge).abs() / (measured_edge - back),
             );
             last_rms = rms;
+            all_times.push(line(sim(run.method, &format!("t = {t} s")), ours.clone()));
+            all_times.push(dots(format!("Rondon et al. (2011), t = {t} s"), shifted.clone()));
             out.figures.push(run.figure(
                 &format!("deposit_t{t}"),
                 &format!("deposit surface at t = {t} s (column: {column})"),
                 "x [m]",
                 "y [m]",
                 vec![line(sim(run.method, ""), ours), dots("Rondon et al. (2011)", shifted)],
+            ));
+        }
+        if !all_times.is_empty() {
+            out.figures.push(run.figure(
+                "deposits",
+                "deposit surfaces at the measured times",
+                "x [m]",
+                "y [m]",
+                all_times,
             ));
         }
         values.insert("deposit_rms_over_height_last".into(), last_rms);

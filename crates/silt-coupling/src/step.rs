@@ -176,7 +176,7 @@ impl Simulation {
         }
         let modules = Modules::new(&params, &phases, &pressure.policy())?;
         let mut particles = particles;
-        modules.size_evolved_number_density(&mut particles);
+        modules.size_optional_columns(&mut particles);
         let Reference { particle_spacing: l0, influence_radius: r_e, .. } = params.reference;
         let weight = params.kernel.with_radius(r_e);
         let lattice = Reference::from_lattice(&weight, l0);
@@ -316,7 +316,7 @@ impl Simulation {
             body.present = present;
         }
         self.particles = state.particles;
-        self.modules.size_evolved_number_density(&mut self.particles);
+        self.modules.size_optional_columns(&mut self.particles);
         self.time = state.time;
         self.step = state.step;
         self.initial_mechanical_energy = state.initial_mechanical_energy;

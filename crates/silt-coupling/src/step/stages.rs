@@ -116,9 +116,10 @@ struct ArtificialStage {
 }
 
 impl Modules {
-    /// Gives `particles` the evolved number density column when the continuity equation
-    /// carries it, and frees it otherwise.
-    pub(super) fn size_evolved_number_density(&self, particles: &mut Particles) {
+    /// Gives `particles` the optional columns the switched-on stages carry (the evolved number
+    /// density for the continuity equation, the pore state for the pore-pressure module), and
+    /// frees the others.
+    pub(super) fn size_optional_columns(&self, particles: &mut Particles) {
         if self.continuity.is_some() {
             particles.carry_evolved_number_density();
         } else {
@@ -127,14 +128,7 @@ impl Modules {
         match self.flow_viscosity.as_ref().and_then(|f| f.pore.as_ref()) {
             Some(pore) => {
                 particles.carry_pore_state();
-                // New particles (and t = 0): the sediment starts at its initial packing.
-                let s = &pore.settings;
-                for (k, phi) in particles.solid_fraction.iter_mut().enumerate() {
-                    if phi.is_nan() {
-                        let sediment = particles.kind[k] == Kind::Fluid && particles.phase[k].0 == s.sediment_phase;
-                        *phi = if sediment { s.initial_fraction } else { 0.0 };
-                    }
-                }
+                fill_initial_fraction(particles, &pore.settings);
             }
             None => particles.drop_pore_state(),
         }
@@ -218,6 +212,17 @@ impl Modules {
             DensityEvolution::Positions => None,
         };
         Ok(Modules { flow_viscosity, implicit_viscosity, artificial_viscosity, shifting, continuity })
+    }
+}
+
+/// Gives every particle whose solid fraction is not yet set (NaN: at t = 0, or pushed by an
+/// inlet since) the sediment's initial packing, or 0 outside the sediment.
+fn fill_initial_fraction(particles: &mut Particles, settings: &PoreSettings) {
+    for k in 0..particles.len() {
+        if particles.solid_fraction[k].is_nan() {
+            let sediment = particles.kind[k] == Kind::Fluid && particles.phase[k].0 == settings.sediment_phase;
+            particles.solid_fraction[k] = if sediment { settings.initial_fraction } else { 0.0 };
+        }
     }
 }
 
@@ -378,11 +383,7 @@ impl Simulation {
         pore.liquid.clear();
         pore.liquid.extend(p.kind.iter().zip(&p.phase).map(|(k, ph)| *k == Kind::Fluid && ph.0 == s.pore_phase));
         // Particles that entered since (an inlet's) start at the initial packing.
-        for (phi, &sediment) in p.solid_fraction.iter_mut().zip(&pore.sediment) {
-            if phi.is_nan() {
-                *phi = if sediment { s.initial_fraction } else { 0.0 };
-            }
-        }
+        fill_initial_fraction(p, &s);
         pore.old_fraction.clear();
         pore.old_fraction.extend_from_slice(&p.solid_fraction);
         pore.shear_number.resize(n, 0.0);

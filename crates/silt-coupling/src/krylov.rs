@@ -121,25 +121,30 @@ impl<T: Unknown> BlockedCg<T> {
             });
     }
 
+    /// `out = A x` with the assembled matrix.
+    pub(crate) fn apply(&self, x: &[T], out: &mut [T]) {
+        multiply(&self.blocks, &self.diag, x, out);
+    }
+
+    /// The assembled diagonal.
+    pub(crate) fn diagonal(&self) -> &[Real] {
+        &self.diag
+    }
+
+    /// Replaces every row's diagonal and right-hand side, `row(i) = (d_i, b_i)`, keeping the
+    /// couplings: a system whose diagonal changes from one solve to the next (a Newton
+    /// iteration) walks the neighbours once.
+    pub(crate) fn reset_diagonal(&mut self, row: impl Fn(usize) -> (Real, T) + Sync) {
+        self.diag.par_iter_mut().zip(self.rhs.par_iter_mut()).enumerate().for_each(|(i, (d, b))| (*d, *b) = row(i));
+    }
+
     /// Solves the assembled system for `x` (in: the first guess) to a relative residual
     /// `‖r‖ ≤ tolerance ‖b‖` in every component; returns the iterations (reaching
     /// `max_iterations` is not an error: `x` is the last iterate).
     pub(crate) fn solve(&mut self, x: &mut [T], tolerance: Real, max_iterations: usize) -> usize {
         let n = x.len();
         let blocks = &self.blocks;
-        let apply = |x: &[T], out: &mut [T], diag: &[Real]| {
-            out.par_chunks_mut(ROWS).enumerate().for_each(|(b, out)| {
-                let block = &blocks[b];
-                for (k, o) in out.iter_mut().enumerate() {
-                    let i = b * ROWS + k;
-                    let mut y = x[i].scaled(diag[i]);
-                    for &(j, c) in &block.pairs[block.start[k] as usize..block.start[k + 1] as usize] {
-                        y = y.minus(x[j as usize].scaled(c));
-                    }
-                    *o = y;
-                }
-            });
-        };
+        let apply = |x: &[T], out: &mut [T], diag: &[Real]| multiply(blocks, diag, x, out);
         // Fixed-chunk sums of a·b and c·d per component, so that the iterates do not depend on
         // the thread count.
         let partial = &mut self.partial;
@@ -193,4 +198,29 @@ impl<T: Unknown> BlockedCg<T> {
         }
         iterations
     }
+}
+
+/// `out = (D − C) x` over the cached blocks.
+fn multiply<T: Unknown>(blocks: &[Block], diag: &[Real], x: &[T], out: &mut [T]) {
+    out.par_chunks_mut(ROWS).enumerate().for_each(|(b, out)| {
+        let block = &blocks[b];
+        for (k, o) in out.iter_mut().enumerate() {
+            let i = b * ROWS + k;
+            let mut y = x[i].scaled(diag[i]);
+            for &(j, c) in &block.pairs[block.start[k] as usize..block.start[k + 1] as usize] {
+                y = y.minus(x[j as usize].scaled(c));
+            }
+            *o = y;
+        }
+    });
+}
+
+/// `Σ_i term(i)` over `0..n`, summed in fixed chunks in a fixed order (`partial` holds the
+/// chunks' sums, reused), so that the sum does not depend on the thread count.
+pub(crate) fn ordered_sum(n: usize, partial: &mut Vec<Real>, term: impl Fn(usize) -> Real + Sync) -> Real {
+    partial.resize(n.div_ceil(ROWS), 0.0);
+    partial.par_iter_mut().enumerate().for_each(|(k, out)| {
+        *out = (k * ROWS..((k + 1) * ROWS).min(n)).map(&term).sum();
+    });
+    partial.iter().sum()
 }

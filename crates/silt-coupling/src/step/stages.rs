@@ -6,7 +6,7 @@ use super::{MIN_ROWS, Simulation};
 use crate::config::{Params, Phase, SetupError, ShiftingSettings};
 use crate::friction::{FrictionPressure, FrictionScratch, friction_pressure};
 use crate::health::{Divergence, DivergenceReason, StepStats};
-use crate::pore::{PoreSettings, PoreSolver, PoreSystem};
+use crate::pore::{Compaction, PoreSettings, PoreSolver, PoreSystem};
 use crate::viscous::{ImplicitViscosity, ViscousSolver, ViscousSystem};
 use rayon::prelude::*;
 use silt_geometry::Motion;
@@ -90,8 +90,11 @@ struct PoreStage {
     liquid: Vec<bool>,
     /// Solid fraction at the start of the step.
     old_fraction: Vec<Real>,
-    /// The shear number X of each particle at x^k (I_v or I).
-    shear_number: Vec<Real>,
+    /// The relaxation's coefficient of each particle over the step (`Compaction::rate`).
+    relaxation_rate: Vec<Real>,
+    /// The dilatancy friction tan ψ of each particle over the step (its mean over the
+    /// relaxation of the packing, `PoreSettings::mean_dilatancy_friction`).
+    dilatancy_friction: Vec<Real>,
 }
 
 /// Relative residual of the pore-pressure solve.
@@ -179,7 +182,8 @@ impl Modules {
                     sediment: Vec::new(),
                     liquid: Vec::new(),
                     old_fraction: Vec::new(),
-                    shear_number: Vec::new(),
+                    relaxation_rate: Vec::new(),
+                    dilatancy_friction: Vec::new(),
                 })
             }
             None => None,
@@ -325,12 +329,15 @@ impl Simulation {
             );
         }
         if let (Some(pore), Some(friction)) = (&mut stage.pore, &mut stage.friction) {
-            // The grains carry what the pore liquid's excess does not.
+            self.update_pore_state(pore, &stage.strain_rate, &friction.scratch.pressure, dt);
+            // The grains carry what the pore liquid's excess does not: that of the step's end,
+            // which the backward-Euler solve gives, so that the friction and the pore pressure
+            // of a step agree (with p_e^k here, a lag of one step, the loose run's front moved
+            // with the step size).
             let p = &self.particles;
             friction.scratch.pressure.par_iter_mut().zip(p.pore_pressure.par_iter()).for_each(|(f, pe)| {
                 *f = (*f - pe).max(0.0);
             });
-            self.update_pore_state(pore, &stage.strain_rate, &friction.scratch.pressure, dt);
         }
         let (phases, turbulence, l0) = (&self.phases, stage.turbulence, self.params.reference.particle_spacing);
         let p = &mut self.particles;
@@ -338,9 +345,8 @@ impl Simulation {
             Some(friction) => &friction.scratch.pressure,
             None => &p.pressure,
         };
-        // The dilatancy friction tan ψ of the packing at the start of the step (0 without the
-        // pore module).
-        let dilatancy = stage.pore.as_ref().map(|pore| (pore.settings, &pore.old_fraction, &pore.shear_number));
+        // The dilatancy friction tan ψ of the step (none without the pore module).
+        let dilatancy = stage.pore.as_ref().map(|pore| (pore.settings.sediment_phase, &pore.dilatancy_friction));
         self.max_kinematic_viscosity = p
             .viscosity
             .par_iter_mut()
@@ -357,9 +363,8 @@ impl Simulation {
                 let eddy = turbulence.map_or(0.0, |t| rho * t.eddy_viscosity(norm, l0));
                 let material = &phases[phase.0 as usize].material;
                 *mu = match dilatancy {
-                    Some((s, phi, number)) if phase.0 == s.sediment_phase => {
-                        let tan_psi = s.dilatancy_friction(phi[i], number[i]);
-                        material.effective_viscosity_with(norm, *pressure, tan_psi)
+                    Some((sediment, tan_psi)) if phase.0 == sediment => {
+                        material.effective_viscosity_with(norm, *pressure, tan_psi[i])
                     }
                     _ => material.effective_viscosity(norm, *pressure),
                 } + eddy;
@@ -370,11 +375,11 @@ impl Simulation {
     }
 
     /// Stage 3, the pore state (switched on by `physics.pore_pressure`): from the strain rate
-    /// and the effective pressure at x^k, each sediment particle's shear number, the relaxation
-    /// of its solid fraction over the step and the dilation that goes with it, and then the
-    /// excess pore pressure of the step's end (see `crate::pore`). Keeps the solid fraction of
-    /// the step's start in `pore.old_fraction` for the dilatancy friction of this step.
-    fn update_pore_state(&mut self, pore: &mut PoreStage, strain_rate: &[Sym2], effective: &[Real], dt: Real) {
+    /// at x^k and the effective pressure `friction_pressure − p_e^k`, each sediment particle's
+    /// shear number, the relaxation of its solid fraction over the step, the mean dilatancy
+    /// friction and the dilation that go with it, and then the excess pore pressure of the
+    /// step's end (see `crate::pore`).
+    fn update_pore_state(&mut self, pore: &mut PoreStage, strain_rate: &[Sym2], friction_pressure: &[Real], dt: Real) {
         let p = &mut self.particles;
         let n = p.len();
         let s = pore.settings;
@@ -386,30 +391,21 @@ impl Simulation {
         fill_initial_fraction(p, &s);
         pore.old_fraction.clear();
         pore.old_fraction.extend_from_slice(&p.solid_fraction);
-        pore.shear_number.resize(n, 0.0);
-        pore.solver.dilation.resize(n, 0.0);
-        let phases = &self.phases;
+        // The relaxation's coefficient a = (1 − e^{−φ γ̇ K Δt}) / (φ Δt) of each particle.
         let sediment = &pore.sediment;
-        p.solid_fraction
-            .par_iter_mut()
-            .zip(pore.solver.dilation.par_iter_mut().zip(pore.shear_number.par_iter_mut()))
-            .enumerate()
-            .with_min_len(MIN_ROWS)
-            .for_each(|(i, (phi, (dilation, shear_number)))| {
-                if !sediment[i] {
-                    (*dilation, *shear_number) = (0.0, 0.0);
-                    return;
-                }
-                let norm = strain_rate[i].norm();
-                let number = phases[p.phase[i].0 as usize].material.shear_number(norm, effective[i]).unwrap_or(0.0);
-                let rate = 2.0 * norm;
-                let old = *phi;
-                *phi = s.relaxed_fraction(old, rate, number, dt);
-                // ∇·u_s = −(1/φ) Dφ/Dt over the step.
-                *dilation = (old - *phi) / (old * dt);
-                *shear_number = number;
-            });
-        let mut pore_pressure = std::mem::take(&mut self.particles.pore_pressure);
+        let mut pore_pressure = std::mem::take(&mut p.pore_pressure);
+        let p = &self.particles;
+        pore.relaxation_rate.clear();
+        pore.relaxation_rate.par_extend(
+            p.solid_fraction.par_iter().zip(strain_rate.par_iter()).enumerate().map(|(i, (&phi, e))| {
+                if sediment[i] { s.relaxation_coefficient(phi, 2.0 * e.norm(), dt) } else { 0.0 }
+            }),
+        );
+        let (phases, phase) = (&self.phases, &p.phase);
+        let equilibrium = |i: usize, effective: Real| {
+            let material = &phases[phase[i].0 as usize].material;
+            s.equilibrium_fraction(material.shear_number(strain_rate[i].norm(), effective).unwrap_or(0.0))
+        };
         let system = PoreSystem {
             stencil: self.stencil(),
             sediment: &pore.sediment,
@@ -417,9 +413,37 @@ impl Simulation {
             solid_fraction: &pore.old_fraction,
             dt,
         };
-        // Reaching the limit is not an error: the step goes on with the last iterate.
-        pore.solver.solve(&s, &system, &mut pore_pressure, PORE_TOLERANCE, PORE_MAX_ITERATIONS);
-        self.particles.pore_pressure = pore_pressure;
+        let compaction = Compaction {
+            start_fraction: &pore.old_fraction,
+            rate: &pore.relaxation_rate,
+            friction_pressure,
+            equilibrium: &equilibrium,
+        };
+        // Reaching a limit is not an error: the step goes on with the last iterate.
+        pore.solver.solve(&s, &system, &compaction, &mut pore_pressure, PORE_TOLERANCE, PORE_MAX_ITERATIONS);
+        // The packing of the step's end and the step's mean dilatancy friction, at the
+        // effective pressure of the step's end.
+        pore.dilatancy_friction.resize(n, 0.0);
+        let (sediment, old) = (&pore.sediment, &pore.old_fraction);
+        let p = &mut self.particles;
+        p.solid_fraction
+            .par_iter_mut()
+            .zip(pore.dilatancy_friction.par_iter_mut())
+            .zip(pore_pressure.par_iter())
+            .enumerate()
+            .with_min_len(MIN_ROWS)
+            .for_each(|(i, ((phi, tan_psi), pe))| {
+                if !sediment[i] {
+                    *tan_psi = 0.0;
+                    return;
+                }
+                let norm = strain_rate[i].norm();
+                let effective = (friction_pressure[i] - pe).max(0.0);
+                let number = phases[p.phase[i].0 as usize].material.shear_number(norm, effective).unwrap_or(0.0);
+                *phi = s.relaxed_fraction(old[i], 2.0 * norm, number, dt);
+                *tan_psi = s.mean_dilatancy_friction(old[i], 2.0 * norm, number, dt);
+            });
+        p.pore_pressure = pore_pressure;
     }
 
     /// Stage 3, predict: `û = u + Δt (g + f/ρ)` with `f` the explicit viscous term plus

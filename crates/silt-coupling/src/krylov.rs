@@ -4,11 +4,13 @@
 //! pressure's Darcy drainage). The unknown may be a scalar or a vector whose components are
 //! independent systems with the same matrix (each gets its own step lengths).
 //!
-//! Rows are cached in fixed blocks and every reduction sums fixed chunks in a fixed order, so
-//! that the iterates do not depend on the thread count.
+//! Rows are cached in fixed blocks; every reduction sums the particles column by column of the
+//! neighbour grid in its canonical order (`CellOrder`: by cell, then by id), and the columns in
+//! order, so that the iterates depend neither on the thread count nor on the store's order.
 
 use rayon::prelude::*;
 use silt_math::{Real, Vec2};
+use silt_particles::CellOrder;
 
 /// Rows per block of the pair cache and per fixed chunk of the reductions.
 const ROWS: usize = 256;
@@ -139,21 +141,21 @@ impl<T: Unknown> BlockedCg<T> {
     }
 
     /// Solves the assembled system for `x` (in: the first guess) to a relative residual
-    /// `‖r‖ ≤ tolerance ‖b‖` in every component; returns the iterations (reaching
-    /// `max_iterations` is not an error: `x` is the last iterate).
-    pub(crate) fn solve(&mut self, x: &mut [T], tolerance: Real, max_iterations: usize) -> usize {
+    /// `‖r‖ ≤ tolerance ‖b‖` in every component, its sums taken in `order`; returns the
+    /// iterations (reaching `max_iterations` is not an error: `x` is the last iterate).
+    pub(crate) fn solve(&mut self, order: CellOrder<'_>, x: &mut [T], tolerance: Real, max_iterations: usize) -> usize {
         let n = x.len();
+        debug_assert_eq!(order.len(), n, "the sums' order covers every row");
         let blocks = &self.blocks;
         let apply = |x: &[T], out: &mut [T], diag: &[Real]| multiply(blocks, diag, x, out);
-        // Fixed-chunk sums of a·b and c·d per component, so that the iterates do not depend on
-        // the thread count.
+        // Column-by-column sums of a·b and c·d per component, in the canonical order.
         let partial = &mut self.partial;
         let mut dots = |a: &[T], b: &[T], c: &[T], d: &[T]| -> ([Real; 2], [Real; 2]) {
-            partial.resize(n.div_ceil(ROWS), [0.0; 4]);
+            partial.resize(order.n_columns(), [0.0; 4]);
             partial.par_iter_mut().enumerate().for_each(|(k, out)| {
-                let range = k * ROWS..((k + 1) * ROWS).min(n);
                 let mut acc = [0.0; 4];
-                for i in range {
+                for &i in order.column(k) {
+                    let i = i as usize;
                     for m in 0..T::N {
                         acc[m] += a[i].get(m) * b[i].get(m);
                         acc[2 + m] += c[i].get(m) * d[i].get(m);
@@ -215,12 +217,13 @@ fn multiply<T: Unknown>(blocks: &[Block], diag: &[Real], x: &[T], out: &mut [T])
     });
 }
 
-/// `Σ_i term(i)` over `0..n`, summed in fixed chunks in a fixed order (`partial` holds the
-/// chunks' sums, reused), so that the sum does not depend on the thread count.
-pub(crate) fn ordered_sum(n: usize, partial: &mut Vec<Real>, term: impl Fn(usize) -> Real + Sync) -> Real {
-    partial.resize(n.div_ceil(ROWS), 0.0);
+/// `Σ_i term(i)` over the particles of `order`, column by column in its order and then over
+/// the columns in order (`partial` holds the columns' sums, reused): the same sum whatever the
+/// thread count and the store's order.
+pub(crate) fn ordered_sum(order: CellOrder<'_>, partial: &mut Vec<Real>, term: impl Fn(usize) -> Real + Sync) -> Real {
+    partial.resize(order.n_columns(), 0.0);
     partial.par_iter_mut().enumerate().for_each(|(k, out)| {
-        *out = (k * ROWS..((k + 1) * ROWS).min(n)).map(&term).sum();
+        *out = order.column(k).iter().map(|&i| term(i as usize)).sum();
     });
     partial.iter().sum()
 }

@@ -44,6 +44,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::Real;
 use silt_operators::{Stencil, Weight};
+use silt_particles::CellOrder;
 
 /// The pore-pressure and dilatancy module's parameters, as the coupling layer runs them.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -229,6 +230,8 @@ pub(crate) struct PoreSystem<'a, W: Weight> {
     /// Solid fraction at the start of the step (the permeability).
     pub solid_fraction: &'a [Real],
     pub dt: Real,
+    /// The order of the solve's sums (the neighbour grid's, canonical).
+    pub order: CellOrder<'a>,
 }
 
 impl PoreSolver {
@@ -290,7 +293,7 @@ impl PoreSolver {
                 let (dilation, slope) = compaction.dilation(i, current[i]);
                 (drainage[i] + slope, storage * start[i] - dilation + slope * current[i])
             });
-            report.linear += self.system.solve(pore_pressure, tolerance, max_iterations);
+            report.linear += self.system.solve(system.order, pore_pressure, tolerance, max_iterations);
             // The Newton direction d = p_N − p^m, then the step t d that minimises, along d, the
             // convex functional whose gradient is the equation F(p) = A p − (α/Δt) p^k + D(p)
             // (A: storage and drainage): g(t) = dᵀ F(p^m + t d) rises with t from g(0) < 0, so
@@ -304,15 +307,15 @@ impl PoreSolver {
             self.system.apply(&self.direction, &mut self.product);
             let (d, product) = (&self.direction, &self.product);
             let partial = &mut self.partial;
-            let curvature = ordered_sum(n, partial, |i| if sediment[i] { d[i] * product[i] } else { 0.0 });
+            let curvature = ordered_sum(system.order, partial, |i| if sediment[i] { d[i] * product[i] } else { 0.0 });
             // dᵀ(A p^m − (α/Δt) p^k), with A p^m = (A p^m)ᵢ by the symmetric A: dᵀA p^m = (A d)ᵀ p^m.
-            let linear = ordered_sum(n, partial, |i| {
+            let linear = ordered_sum(system.order, partial, |i| {
                 if sediment[i] { product[i] * current[i] - d[i] * storage * start[i] } else { 0.0 }
             });
             let slope_at = |t: Real, partial: &mut Vec<Real>| {
                 linear
                     + t * curvature
-                    + ordered_sum(n, partial, |i| {
+                    + ordered_sum(system.order, partial, |i| {
                         if sediment[i] { d[i] * compaction.dilation_at(i, current[i] + t * d[i]) } else { 0.0 }
                     })
             };
@@ -445,7 +448,14 @@ mod tests {
             equilibrium: |_, _| 0.6 - rate,
         };
         let mut solver = PoreSolver::default();
-        let system = PoreSystem { stencil, sediment: &sediment, liquid: &liquid, solid_fraction: &phi, dt: 1.0 };
+        let system = PoreSystem {
+            stencil,
+            sediment: &sediment,
+            liquid: &liquid,
+            solid_fraction: &phi,
+            dt: 1.0,
+            order: search.cell_columns(),
+        };
         let mut pore = vec![0.0; n];
         let report = solver.solve(&settings, &system, &compaction, &mut pore, 1e-10, 2000);
         // Linear in p_e: the second Newton iteration confirms the first.
@@ -508,7 +518,14 @@ mod tests {
             let friction_pressure = vec![friction; n];
             let compaction =
                 Compaction { start_fraction: &phi, rate: &rates, friction_pressure: &friction_pressure, equilibrium };
-            let system = PoreSystem { stencil, sediment: &sediment, liquid: &liquid, solid_fraction: &phi, dt };
+            let system = PoreSystem {
+                stencil,
+                sediment: &sediment,
+                liquid: &liquid,
+                solid_fraction: &phi,
+                dt,
+                order: search.cell_columns(),
+            };
             let mut pore = vec![0.0; n];
             let report = PoreSolver::default().solve(&settings, &system, &compaction, &mut pore, 1e-12, 500);
             // The scalar root by bisection: f rises with p.

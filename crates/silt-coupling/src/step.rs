@@ -325,7 +325,7 @@ impl Simulation {
         self.periodic_work = state.periodic_work;
         self.open.restore(state.open_work, state.open_crossings, state.fluid_lost);
         // The same list as before the save: built from the same positions in the same order.
-        self.search.build(&state.built_at, &mut self.list);
+        self.search.build_by_id(&state.built_at, &self.particles.id, &mut self.list);
         self.scratch.built_at = state.built_at;
         let stats = self.gather_stats_with(self.params.gravity);
         self.last_report = StepReport { dt: state.last_dt, time: self.time, stats, ..StepReport::default() };

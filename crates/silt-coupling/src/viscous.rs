@@ -10,6 +10,7 @@ use crate::krylov::BlockedCg;
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
 use silt_operators::{Stencil, Weight};
+use silt_particles::CellOrder;
 
 /// How the viscous term of the prediction is integrated.
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
@@ -46,6 +47,8 @@ pub(crate) struct ViscousSystem<'a, W: Weight> {
     /// Mirrored velocities of boundary particles (fluid entries unused).
     pub wall_velocity: &'a [Vec2],
     pub dt: Real,
+    /// The order of the solve's sums (the neighbour grid's, canonical).
+    pub order: CellOrder<'a>,
 }
 
 impl ImplicitViscosity {
@@ -87,7 +90,7 @@ impl ImplicitViscosity {
             });
             (rho[i] + sum, u_hat[i] * rho[i] + walls)
         });
-        self.system.solve(velocity, tolerance, max_iterations)
+        self.system.solve(system.order, velocity, tolerance, max_iterations)
     }
 }
 
@@ -136,6 +139,7 @@ mod tests {
             density: &density,
             wall_velocity: &wall,
             dt,
+            order: search.cell_columns(),
         };
         let mut u = u_hat.clone();
         let mut solver = ImplicitViscosity::default();

@@ -1,5 +1,6 @@
 //! Cell-linked-list neighbour search with a counting sort, filling a compressed neighbour list.
 
+use crate::store::ParticleId;
 use rayon::prelude::*;
 use silt_math::{Real, Vec2};
 
@@ -12,7 +13,10 @@ const BLOCK: usize = 256;
 ///
 /// Rows are stored in fixed blocks of particles, each filled by one parallel work item, so the
 /// list is built without a second copy; the order within a row is fixed by the cell layout (cells
-/// row by row, then cell order), so it is the same at any thread count.
+/// column by column, bottom to top in a column) and, within a cell, by the particles' order in
+/// the store or, with [`NeighbourSearch::build_by_id`], by their ids: then a row lists the same
+/// neighbours in the same order whatever the store's order and whichever particles it holds
+/// (what a domain split over processes needs), and at any thread count.
 #[derive(Clone, Debug, Default)]
 pub struct NeighbourList {
     /// Per block, `BLOCK + 1` row starts into that block's neighbours.
@@ -118,6 +122,43 @@ impl Grid {
     }
 }
 
+/// The particles of a build grouped by the grid's columns (cells of one x range), each column's
+/// in cell order bottom to top and, after [`NeighbourSearch::build_by_id`], by id within a cell.
+///
+/// A sum over particles taken column by column in this order, and then over the columns in
+/// order, depends on the particles' positions and ids only: not on the store's order, the
+/// thread count, or (for a domain split along x at column borders) the number of processes.
+#[derive(Clone, Copy, Debug)]
+pub struct CellOrder<'a> {
+    order: &'a [u32],
+    cell_start: &'a [u32],
+    cells_per_column: usize,
+}
+
+impl<'a> CellOrder<'a> {
+    /// Number of columns.
+    pub fn n_columns(&self) -> usize {
+        (self.cell_start.len() - 1) / self.cells_per_column
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.order.len()
+    }
+
+    /// True when the build held no particles.
+    pub fn is_empty(&self) -> bool {
+        self.order.is_empty()
+    }
+
+    /// The store indices of column `c`'s particles, in order.
+    pub fn column(&self, c: usize) -> &'a [u32] {
+        let start = self.cell_start[c * self.cells_per_column] as usize;
+        let end = self.cell_start[(c + 1) * self.cells_per_column] as usize;
+        &self.order[start..end]
+    }
+}
+
 /// A uniform grid of square cells of side `search_radius`, rebuilt from positions by a counting
 /// sort; it fills a [`NeighbourList`].
 ///
@@ -197,7 +238,7 @@ impl NeighbourSearch {
         let grid = self.grid;
         self.cell_of.par_iter_mut().zip(positions.par_iter()).for_each(|(c, &x)| {
             let (cx, cy) = grid.cell_coords(x);
-            *c = (cy * grid.n_cells_x + cx) as u32;
+            *c = (cx * grid.n_cells_y + cy) as u32;
         });
         let n_cells = grid.n_cells_x * grid.n_cells_y;
         self.cell_start.clear();
@@ -221,6 +262,17 @@ impl NeighbourSearch {
         self.cell_start[0] = 0;
     }
 
+    /// The grid column that holds `x` (as the search bins it: a point outside the grid is in
+    /// the nearest border column); columns are one search radius wide, from the box's `min.x`.
+    pub fn column_of(&self, x: Vec2) -> usize {
+        self.grid.cell_coords(x).0
+    }
+
+    /// The particles of the last build column by column (see [`CellOrder`]).
+    pub fn cell_columns(&self) -> CellOrder<'_> {
+        CellOrder { order: &self.sorted, cell_start: &self.cell_start, cells_per_column: self.grid.n_cells_y }
+    }
+
     /// Particle indices sorted by cell: reordering the store by this permutation (see
     /// `Particles::permute`) puts spatial neighbours close in memory.
     /// Valid after [`build`](Self::build) until the positions change.
@@ -229,9 +281,32 @@ impl NeighbourSearch {
     }
 
     /// Rebuilds the cell lists from `positions` and writes every pair closer than the search
-    /// radius into `list`.
+    /// radius into `list`; within a cell, particles are taken in store order.
     pub fn build(&mut self, positions: &[Vec2], list: &mut NeighbourList) {
         self.bin(positions);
+        self.fill(positions, list);
+    }
+
+    /// As [`build`](Self::build), with the particles of each cell taken in the order of their
+    /// ids (`ids[i]` is particle i's): every row of the list, and the cell order
+    /// ([`cell_order`](Self::cell_order)), then depend on the particles' positions and ids only,
+    /// not on where they sit in the store.
+    pub fn build_by_id(&mut self, positions: &[Vec2], ids: &[ParticleId], list: &mut NeighbourList) {
+        assert_eq!(ids.len(), positions.len(), "one id per particle");
+        self.bin(positions);
+        // Cells hold a handful of particles, nearly in id order after a reorder: sorting each
+        // slice costs little beside the pair search.
+        for c in 0..self.cell_start.len() - 1 {
+            let range = self.cell_start[c] as usize..self.cell_start[c + 1] as usize;
+            if range.len() > 1 {
+                self.sorted[range].sort_unstable_by_key(|&j| ids[j as usize]);
+            }
+        }
+        self.fill(positions, list);
+    }
+
+    /// Writes every pair closer than the search radius into `list` from the binned cells.
+    fn fill(&self, positions: &[Vec2], list: &mut NeighbourList) {
         let grid = self.grid;
         let n = positions.len();
         let n_blocks = n.div_ceil(BLOCK);
@@ -256,6 +331,7 @@ impl NeighbourSearch {
                     let (cx, cy) = grid.cell_coords(xi);
                     let y_lo = cy.saturating_sub(1);
                     let y_hi = (cy + 1).min(grid.n_cells_y - 1);
+                    let ny = grid.n_cells_y;
                     let mut scan = |lo: usize, hi: usize| {
                         for &j in &sorted[lo..hi] {
                             if j as usize == i {
@@ -270,19 +346,20 @@ impl NeighbourSearch {
                             }
                         }
                     };
-                    for ny in y_lo..=y_hi {
-                        let row = ny * grid.n_cells_x;
-                        if grid.period_x > 0.0 {
-                            // Three distinct cells (the period spans at least three), wrapped.
-                            let nx = grid.n_cells_x;
-                            for c in [(cx + nx - 1) % nx, cx, (cx + 1) % nx] {
-                                scan(cell_start[row + c] as usize, cell_start[row + c + 1] as usize);
-                            }
-                        } else {
-                            // Cells x_lo..=x_hi of one row are contiguous in the sorted order.
-                            let x_lo = cx.saturating_sub(1);
-                            let x_hi = (cx + 1).min(grid.n_cells_x - 1);
-                            scan(cell_start[row + x_lo] as usize, cell_start[row + x_hi + 1] as usize);
+                    // Cells y_lo..=y_hi of one column are contiguous in the sorted order.
+                    let mut column = |column_x: usize| {
+                        let first = column_x * ny;
+                        scan(cell_start[first + y_lo] as usize, cell_start[first + y_hi + 1] as usize);
+                    };
+                    if grid.period_x > 0.0 {
+                        // Three distinct columns (the period spans at least three), wrapped.
+                        let nx = grid.n_cells_x;
+                        for c in [(cx + nx - 1) % nx, cx, (cx + 1) % nx] {
+                            column(c);
+                        }
+                    } else {
+                        for c in cx.saturating_sub(1)..=(cx + 1).min(grid.n_cells_x - 1) {
+                            column(c);
                         }
                     }
                     offsets[k + 1] = nbrs.len() as u32;
@@ -435,5 +512,52 @@ mod tests {
         assert!(cells.windows(2).all(|w| w[0] <= w[1]));
         order.sort_unstable();
         assert_eq!(order, (0..500).collect::<Vec<u32>>());
+    }
+
+    /// Rows by id do not depend on where the particles sit in the store, in the plain and the
+    /// periodic grid; the columns of `cell_columns` hold each particle once, in order of x.
+    #[test]
+    fn rows_by_id_are_the_same_whatever_the_store_order() {
+        let mut s = 13u64;
+        let n = 1500;
+        let pts: Vec<Vec2> = (0..n).map(|_| vec2(lcg(&mut s) * 2.0, lcg(&mut s) * 1.0)).collect();
+        let ids: Vec<ParticleId> = (0..n as u64).map(|k| ParticleId(1000 + 7 * k)).collect();
+        // A fixed shuffle.
+        let mut order: Vec<usize> = (0..n).collect();
+        for k in (1..n).rev() {
+            order.swap(k, (lcg(&mut s) * (k + 1) as Real) as usize);
+        }
+        let (shuffled_pts, shuffled_ids): (Vec<Vec2>, Vec<ParticleId>) =
+            order.iter().map(|&k| (pts[k], ids[k])).unzip();
+        let rows = |search: &mut NeighbourSearch, pts: &[Vec2], ids: &[ParticleId]| {
+            let mut list = NeighbourList::new();
+            search.build_by_id(pts, ids, &mut list);
+            let mut rows: Vec<(ParticleId, Vec<ParticleId>)> =
+                (0..pts.len()).map(|i| (ids[i], list.of(i).iter().map(|&j| ids[j as usize]).collect())).collect();
+            rows.sort_unstable_by_key(|r| r.0);
+            let columns = search.cell_columns();
+            let seen: usize = (0..columns.n_columns()).map(|c| columns.column(c).len()).sum();
+            assert_eq!(seen, pts.len());
+            for c in 1..columns.n_columns() {
+                let (left, right) = (columns.column(c - 1), columns.column(c));
+                if let (Some(&a), Some(&b)) = (left.last(), right.first()) {
+                    assert!(pts[a as usize].x <= pts[b as usize].x);
+                }
+            }
+            rows
+        };
+        for periodic in [false, true] {
+            let make = || {
+                if periodic {
+                    NeighbourSearch::periodic_x(vec2(0.0, 0.0), vec2(2.0, 1.0), 0.07)
+                } else {
+                    NeighbourSearch::new(vec2(0.0, 0.0), vec2(2.0, 1.0), 0.07)
+                }
+            };
+            let kept = rows(&mut make(), &pts, &ids);
+            let shuffled = rows(&mut make(), &shuffled_pts, &shuffled_ids);
+            assert!(kept.iter().map(|r| r.1.len()).sum::<usize>() > n, "the cloud must have pairs");
+            assert!(kept == shuffled, "periodic {periodic}");
+        }
     }
 }

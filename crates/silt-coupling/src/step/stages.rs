@@ -396,11 +396,11 @@ impl Simulation {
         let mut pore_pressure = std::mem::take(&mut p.pore_pressure);
         let p = &self.particles;
         pore.relaxation_rate.clear();
-        pore.relaxation_rate.par_extend(
-            p.solid_fraction.par_iter().zip(strain_rate.par_iter()).enumerate().map(|(i, (&phi, e))| {
+        pore.relaxation_rate.par_extend(p.solid_fraction.par_iter().zip(strain_rate.par_iter()).enumerate().map(
+            |(i, (&phi, e))| {
                 if sediment[i] { s.relaxation_coefficient(phi, 2.0 * e.norm(), dt) } else { 0.0 }
-            }),
-        );
+            },
+        ));
         let (phases, phase) = (&self.phases, &p.phase);
         let equilibrium = |i: usize, effective: Real| {
             let material = &phases[phase[i].0 as usize].material;
@@ -412,6 +412,7 @@ impl Simulation {
             liquid: &pore.liquid,
             solid_fraction: &pore.old_fraction,
             dt,
+            order: self.search.cell_columns(),
         };
         let compaction = Compaction {
             start_fraction: &pore.old_fraction,
@@ -487,6 +488,7 @@ impl Simulation {
                     density: &self.particles.density,
                     wall_velocity: &self.scratch.shear_velocity,
                     dt,
+                    order: self.search.cell_columns(),
                 };
                 let iterations = stage.solver.solve(&system, &mut velocity, stage.tolerance, stage.max_iterations);
                 self.particles.velocity = velocity;
@@ -736,9 +738,10 @@ impl Simulation {
         }
     }
 
-    /// Sorts particles by cell for memory locality and rebuilds the neighbour list.
+    /// Sorts particles by cell (and by id within a cell) for memory locality and rebuilds the
+    /// neighbour list.
     pub(super) fn reorder(&mut self) {
-        self.search.build(&self.particles.position, &mut self.list);
+        self.search.build_by_id(&self.particles.position, &self.particles.id, &mut self.list);
         let mut order = std::mem::take(&mut self.scratch.order);
         order.clear();
         order.extend_from_slice(self.search.cell_order());
@@ -747,9 +750,10 @@ impl Simulation {
         self.build_neighbours();
     }
 
-    /// Rebuilds the neighbour list at the current positions.
+    /// Rebuilds the neighbour list at the current positions, each row in the order of the cells
+    /// and, within a cell, of the ids: the same neighbour sums whatever the store's order.
     pub(super) fn build_neighbours(&mut self) {
-        self.search.build(&self.particles.position, &mut self.list);
+        self.search.build_by_id(&self.particles.position, &self.particles.id, &mut self.list);
         self.scratch.built_at.clone_from(&self.particles.position);
     }
 

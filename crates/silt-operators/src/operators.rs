@@ -403,8 +403,15 @@ mod tests {
             gradient(&s, &f, &mut g);
             gradient_min(&s, &f, &all, &mut gm);
             laplacian(&s, &f, &mut lap);
+            // The plain gradient and the Laplacian difference first: exactly zero. The
+            // minimum-stabilised one takes Σ p_j c_ij − p_min Σ c_ij in one pass, two sums of
+            // order |f| Σ|c| that cancel to round-off: bounded by 1e-12 |f|/l0, twelve orders
+            // below the gradient of a field varying by |f| over l0 (the order of the
+            // neighbour sums moves it; measured up to 1.0e-9 here).
+            let round_off = 1e-12 * 3.7e4 / L0;
             for &i in &lat.interior {
-                assert!(g[i].norm() < 1e-9 && gm[i].norm() < 1e-9 && lap[i].abs() < 1e-6);
+                assert!(g[i].norm() == 0.0 && lap[i] == 0.0, "{i}: {} {}", g[i].norm(), lap[i]);
+                assert!(gm[i].norm() < round_off, "{i}: {}", gm[i].norm());
             }
         }
     }

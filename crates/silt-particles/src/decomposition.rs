@@ -129,9 +129,11 @@ impl Slabs {
     pub fn halo_columns(&self, s: usize, reach: usize, periodic: bool) -> [Range<usize>; 2] {
         let n = self.n_columns();
         let own = self.columns(s);
-        let reach = reach.min(n.saturating_sub(own.len()) / 2).min(n);
         if periodic {
-            // Columns taken modulo n: the left halo ends where the slab starts.
+            // Columns taken modulo n, at most half of the others' on each side, so that the
+            // halos neither wrap onto the slab's own columns nor overlap each other.
+            let reach = reach.min(n.saturating_sub(own.len()) / 2);
+            // The left halo ends where the slab starts.
             let left_start = (own.start + n - reach) % n;
             let left = if reach == 0 { 0..0 } else { left_start..left_start + reach };
             let right = if reach == 0 { 0..0 } else { own.end % n..own.end % n + reach };
@@ -204,6 +206,9 @@ mod tests {
         assert_eq!(slabs.halo_columns(0, 1, false), [0..0, 4..5]);
         assert_eq!(slabs.halo_columns(1, 1, false), [3..4, 8..9]);
         assert_eq!(slabs.halo_columns(2, 1, false), [7..8, 12..12]);
+        // A wider reach is cut only by the domain's ends.
+        assert_eq!(slabs.halo_columns(1, 3, false), [1..4, 8..11]);
+        assert_eq!(slabs.halo_columns(0, 6, false), [0..0, 4..10]);
         // Periodic: the end slabs see each other across the domain's ends.
         assert_eq!(slabs.halo_columns(0, 1, true), [11..12, 4..5]);
         assert_eq!(slabs.halo_columns(2, 1, true), [7..8, 0..1]);

@@ -188,19 +188,16 @@ impl<F: Fn(usize, Real) -> Real + Sync> Compaction<'_, F> {
     /// Particle i's dilation at excess pore pressure `pore_pressure` and its derivative in it.
     #[inline]
     fn dilation(&self, i: usize, pore_pressure: Real) -> (Real, Real) {
-        let a = self.rate[i];
-        if a == 0.0 {
-            return (0.0, 0.0);
-        }
-        let effective = self.friction_pressure[i] - pore_pressure;
-        if effective <= 0.0 {
-            // No contact stress: φ_eq = 0 whatever p_e does.
-            return (a * (self.start_fraction[i] - (self.equilibrium)(i, 0.0)), 0.0);
+        let value = self.dilation_at(i, pore_pressure);
+        let (a, effective) = (self.rate[i], self.friction_pressure[i] - pore_pressure);
+        if a == 0.0 || effective <= 0.0 {
+            // No shear, or no contact stress (φ_eq = 0 whatever p_e does): no slope.
+            return (value, 0.0);
         }
         // φ_eq rises with p'; its derivative by a centred difference, law-agnostic.
         let h = 1.0e-4 * effective;
         let slope = ((self.equilibrium)(i, effective + h) - (self.equilibrium)(i, effective - h)) / (2.0 * h);
-        (a * (self.start_fraction[i] - (self.equilibrium)(i, effective)), a * slope)
+        (value, a * slope)
     }
 }
 
@@ -308,7 +305,7 @@ impl PoreSolver {
             let (d, product) = (&self.direction, &self.product);
             let partial = &mut self.partial;
             let curvature = ordered_sum(system.order, partial, |i| if sediment[i] { d[i] * product[i] } else { 0.0 });
-            // dᵀ(A p^m − (α/Δt) p^k), with A p^m = (A p^m)ᵢ by the symmetric A: dᵀA p^m = (A d)ᵀ p^m.
+            // dᵀ(A p^m − (α/Δt) p^k), taking dᵀA p^m as (A d)ᵀ p^m (A is symmetric).
             let linear = ordered_sum(system.order, partial, |i| {
                 if sediment[i] { product[i] * current[i] - d[i] * storage * start[i] } else { 0.0 }
             });

@@ -5,13 +5,16 @@ use mpi::collective::SystemOperation;
 use mpi::datatype::PartitionMut;
 use mpi::topology::SimpleCommunicator;
 use mpi::traits::*;
+use std::cell::RefCell;
 
 /// The MPI world of this run. MPI is initialised by [`World::initialize`] and finalised when the
 /// value is dropped.
 pub struct World {
-    // Dropped last: finalises MPI.
-    _universe: mpi::environment::Universe,
     world: SimpleCommunicator,
+    /// Per-rank counts and displacements of a gather, reused (no allocation per reduction).
+    layout: RefCell<(Vec<mpi::Count>, Vec<mpi::Count>)>,
+    // Declared last, dropped last: finalises MPI after the communicator.
+    _universe: mpi::environment::Universe,
 }
 
 impl World {
@@ -19,7 +22,7 @@ impl World {
     pub fn initialize() -> Option<Self> {
         let universe = mpi::initialize()?;
         let world = universe.world();
-        Some(Self { _universe: universe, world })
+        Some(Self { world, layout: RefCell::new((Vec::new(), Vec::new())), _universe: universe })
     }
 }
 
@@ -33,20 +36,19 @@ impl Processes for World {
     }
 
     fn gather_all(&self, local: &[f64], all: &mut Vec<f64>) {
-        let size = self.size();
-        let mut counts = vec![0 as mpi::Count; size];
+        let mut layout = self.layout.borrow_mut();
+        let (counts, displacements) = &mut *layout;
+        counts.resize(self.size(), 0);
         self.world.all_gather_into(&(local.len() as mpi::Count), &mut counts[..]);
-        let displacements: Vec<mpi::Count> = counts
-            .iter()
-            .scan(0, |start, &count| {
-                let here = *start;
-                *start += count;
-                Some(here)
-            })
-            .collect();
+        displacements.clear();
+        let mut start = 0;
+        for &count in counts.iter() {
+            displacements.push(start);
+            start += count;
+        }
         all.clear();
-        all.resize(counts.iter().map(|&c| c as usize).sum(), 0.0);
-        let mut partition = PartitionMut::new(&mut all[..], counts, &displacements[..]);
+        all.resize(start as usize, 0.0);
+        let mut partition = PartitionMut::new(&mut all[..], &counts[..], &displacements[..]);
         self.world.all_gather_varcount_into(local, &mut partition);
     }
 

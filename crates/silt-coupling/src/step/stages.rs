@@ -222,12 +222,13 @@ impl Modules {
 /// Gives every particle whose solid fraction is not yet set (NaN: at t = 0, or pushed by an
 /// inlet since) the sediment's initial packing, or 0 outside the sediment.
 fn fill_initial_fraction(particles: &mut Particles, settings: &PoreSettings) {
-    for k in 0..particles.len() {
-        if particles.solid_fraction[k].is_nan() {
-            let sediment = particles.kind[k] == Kind::Fluid && particles.phase[k].0 == settings.sediment_phase;
-            particles.solid_fraction[k] = if sediment { settings.initial_fraction } else { 0.0 };
+    let (kind, phase) = (&particles.kind, &particles.phase);
+    particles.solid_fraction.par_iter_mut().enumerate().with_min_len(MIN_ROWS).for_each(|(k, phi)| {
+        if phi.is_nan() {
+            let sediment = kind[k] == Kind::Fluid && phase[k].0 == settings.sediment_phase;
+            *phi = if sediment { settings.initial_fraction } else { 0.0 };
         }
-    }
+    });
 }
 
 /// Applies `f(velocity, position, is_fluid, rest_density, force)` to every particle in parallel.
@@ -374,15 +375,14 @@ impl Simulation {
         self.modules.flow_viscosity = Some(stage);
     }
 
-    /// Stage 3, the pore state (switched on by `physics.pore_pressure`): from the strain rate
-    /// at x^k and the effective pressure `friction_pressure − p_e^k`, each sediment particle's
-    /// shear number, the relaxation of its solid fraction over the step, the mean dilatancy
-    /// friction and the dilation that go with it, and then the excess pore pressure of the
-    /// step's end (see `crate::pore`).
+    /// Stage 3, the pore state (switched on by `physics.pore_pressure`): the excess pore
+    /// pressure of the step's end, solved with the packing's relaxation over the step taken at
+    /// the effective pressure `friction_pressure − p_e^{k+1}` (see `crate::pore`), and then, at
+    /// that pressure, each sediment particle's solid fraction of the step's end and the step's
+    /// mean dilatancy friction (`pore.dilatancy_friction`).
     fn update_pore_state(&mut self, pore: &mut PoreStage, strain_rate: &[Sym2], friction_pressure: &[Real], dt: Real) {
-        let p = &mut self.particles;
-        let n = p.len();
         let s = pore.settings;
+        let p = &mut self.particles;
         pore.sediment.clear();
         pore.sediment.extend(p.kind.iter().zip(&p.phase).map(|(k, ph)| *k == Kind::Fluid && ph.0 == s.sediment_phase));
         pore.liquid.clear();
@@ -391,31 +391,34 @@ impl Simulation {
         fill_initial_fraction(p, &s);
         pore.old_fraction.clear();
         pore.old_fraction.extend_from_slice(&p.solid_fraction);
-        // The relaxation's coefficient a = (1 − e^{−φ γ̇ K Δt}) / (φ Δt) of each particle.
-        let sediment = &pore.sediment;
+        // Both pore columns are rewritten below; taken out, the rest of the store is read only.
         let mut pore_pressure = std::mem::take(&mut p.pore_pressure);
+        let mut solid_fraction = std::mem::take(&mut p.solid_fraction);
         let p = &self.particles;
+        let (sediment, old) = (&pore.sediment, &pore.old_fraction);
+        // The relaxation's coefficient a = (1 − e^{−φ γ̇ K Δt}) / (φ Δt) of each particle.
         pore.relaxation_rate.clear();
-        pore.relaxation_rate.par_extend(p.solid_fraction.par_iter().zip(strain_rate.par_iter()).enumerate().map(
+        pore.relaxation_rate.par_extend(old.par_iter().zip(strain_rate.par_iter()).enumerate().map(
             |(i, (&phi, e))| {
                 if sediment[i] { s.relaxation_coefficient(phi, 2.0 * e.norm(), dt) } else { 0.0 }
             },
         ));
-        let (phases, phase) = (&self.phases, &p.phase);
-        let equilibrium = |i: usize, effective: Real| {
-            let material = &phases[phase[i].0 as usize].material;
-            s.equilibrium_fraction(material.shear_number(strain_rate[i].norm(), effective).unwrap_or(0.0))
+        // Particle i's shear number at effective pressure p' (its law's, at its strain rate).
+        let phases = &self.phases;
+        let shear_number = |i: usize, effective: Real| {
+            phases[p.phase[i].0 as usize].material.shear_number(strain_rate[i].norm(), effective).unwrap_or(0.0)
         };
+        let equilibrium = |i: usize, effective: Real| s.equilibrium_fraction(shear_number(i, effective));
         let system = PoreSystem {
             stencil: self.stencil(),
-            sediment: &pore.sediment,
+            sediment,
             liquid: &pore.liquid,
-            solid_fraction: &pore.old_fraction,
+            solid_fraction: old,
             dt,
             order: self.search.cell_columns(),
         };
         let compaction = Compaction {
-            start_fraction: &pore.old_fraction,
+            start_fraction: old,
             rate: &pore.relaxation_rate,
             friction_pressure,
             equilibrium: &equilibrium,
@@ -424,10 +427,8 @@ impl Simulation {
         pore.solver.solve(&s, &system, &compaction, &mut pore_pressure, PORE_TOLERANCE, PORE_MAX_ITERATIONS);
         // The packing of the step's end and the step's mean dilatancy friction, at the
         // effective pressure of the step's end.
-        pore.dilatancy_friction.resize(n, 0.0);
-        let (sediment, old) = (&pore.sediment, &pore.old_fraction);
-        let p = &mut self.particles;
-        p.solid_fraction
+        pore.dilatancy_friction.resize(p.len(), 0.0);
+        solid_fraction
             .par_iter_mut()
             .zip(pore.dilatancy_friction.par_iter_mut())
             .zip(pore_pressure.par_iter())
@@ -438,13 +439,13 @@ impl Simulation {
                     *tan_psi = 0.0;
                     return;
                 }
-                let norm = strain_rate[i].norm();
-                let effective = (friction_pressure[i] - pe).max(0.0);
-                let number = phases[p.phase[i].0 as usize].material.shear_number(norm, effective).unwrap_or(0.0);
-                *phi = s.relaxed_fraction(old[i], 2.0 * norm, number, dt);
-                *tan_psi = s.mean_dilatancy_friction(old[i], 2.0 * norm, number, dt);
+                let rate = 2.0 * strain_rate[i].norm();
+                let number = shear_number(i, (friction_pressure[i] - pe).max(0.0));
+                *phi = s.relaxed_fraction(old[i], rate, number, dt);
+                *tan_psi = s.mean_dilatancy_friction(old[i], rate, number, dt);
             });
-        p.pore_pressure = pore_pressure;
+        self.particles.solid_fraction = solid_fraction;
+        self.particles.pore_pressure = pore_pressure;
     }
 
     /// Stage 3, predict: `û = u + Δt (g + f/ρ)` with `f` the explicit viscous term plus

@@ -107,6 +107,66 @@ fn load(
     Ok(scene)
 }
 
+/// The processes of a run started by `mpirun` (a build with the feature `mpi`), `None` for a
+/// run on one. A build without MPI started by a launcher on several processes is refused:
+/// each would run the whole scene into the same directory.
+#[cfg(feature = "mpi")]
+fn processes() -> Result<Option<Box<dyn silt_parallel::Processes + Send>>, ExitCode> {
+    use silt_parallel::Processes as _;
+    match silt_parallel::mpi_world::World::initialize() {
+        Some(world) if world.size() > 1 => Ok(Some(Box::new(world))),
+        _ => Ok(None),
+    }
+}
+
+#[cfg(not(feature = "mpi"))]
+fn processes() -> Result<Option<Box<dyn silt_parallel::Processes + Send>>, ExitCode> {
+    // What Open MPI's and the PMI launchers (srun, mpiexec.hydra) set in each process.
+    let launched = ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"]
+        .iter()
+        .filter_map(|var| std::env::var(var).ok()?.parse::<usize>().ok())
+        .max()
+        .unwrap_or(1);
+    if launched > 1 {
+        eprintln!(
+            "error: started on {launched} processes, but this silt was built without MPI: build it with \
+             `cargo build --release --features mpi` (see README, \"Runs over several processes\"), or run one process"
+        );
+        return Err(ExitCode::from(EXIT_BAD_INPUT));
+    }
+    Ok(None)
+}
+
+/// Several processes on one machine share its cores: unless `RAYON_NUM_THREADS` says
+/// otherwise, each takes its share (the processes on this node, from Open MPI's
+/// `OMPI_COMM_WORLD_LOCAL_SIZE`), rather than all of them each, which oversubscribes the
+/// cores and slows every step.
+fn share_cores(split: bool) {
+    if !split || std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return;
+    }
+    let local: usize = std::env::var("OMPI_COMM_WORLD_LOCAL_SIZE").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = (cores / local.max(1)).max(1);
+    // Fails only if the pool was built already, and then it stays as it is.
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
+}
+
+/// Splits `sim` over `processes` when there are several (see `Simulation::split_over`).
+fn split(
+    sim: silt_coupling::Simulation,
+    processes: Option<Box<dyn silt_parallel::Processes + Send>>,
+) -> Result<silt_coupling::Simulation, ExitCode> {
+    let Some(processes) = processes else { return Ok(sim) };
+    let (rank, size) = (processes.rank(), processes.size());
+    sim.split_over(processes).map_err(|e| {
+        if rank == 0 {
+            eprintln!("error: mpirun -n {size}: {e}");
+        }
+        ExitCode::from(EXIT_BAD_INPUT)
+    })
+}
+
 fn build(scene: &silt_scene::Scene, path: &std::path::Path) -> Result<silt_scene::Built, ExitCode> {
     scene.build().map_err(|e| {
         let source = std::fs::read_to_string(path).unwrap_or_default();
@@ -242,6 +302,15 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Run { scene, resume, out, spacing, end_time, pressure, max_steps, no_frames, quiet } => {
+            let processes = match processes() {
+                Ok(p) => p,
+                Err(code) => return code,
+            };
+            // On several processes the first speaks for the run.
+            let rank = processes.as_ref().map_or(0, |p| p.rank());
+            let n_processes = processes.as_ref().map_or(1, |p| p.size());
+            share_cores(n_processes > 1);
+            let quiet = quiet || rank != 0;
             let interrupt = Arc::new(AtomicBool::new(false));
             {
                 let flag = interrupt.clone();
@@ -287,6 +356,10 @@ fn main() -> ExitCode {
                     eprintln!("error: --resume {}: {e}", dir.display());
                     return ExitCode::from(EXIT_BAD_INPUT);
                 }
+                let simulation = match split(built.simulation, processes) {
+                    Ok(s) => s,
+                    Err(code) => return code,
+                };
                 if !quiet {
                     eprintln!(
                         "silt: resuming {} with {} at t = {:.6} s (step {}), to t = {} s, output in {}",
@@ -298,7 +371,7 @@ fn main() -> ExitCode {
                         dir.display()
                     );
                 }
-                (silt_runner::resume(checkpoint, built.simulation, built.derived, &options(dir.clone())), dir)
+                (silt_runner::resume(checkpoint, simulation, built.derived, &options(dir.clone())), dir)
             } else {
                 let Some(path) = scene else { return ExitCode::from(EXIT_BAD_INPUT) };
                 let scene = match load(&path, spacing, end_time, pressure) {
@@ -312,8 +385,9 @@ fn main() -> ExitCode {
                 let out_dir = out.unwrap_or_else(|| PathBuf::from("out").join(&scene.name));
                 if !quiet {
                     let d = &built.derived;
+                    let over = if n_processes > 1 { format!(" on {n_processes} processes") } else { String::new() };
                     eprintln!(
-                        "silt: {} with {} ({} fluid + {} boundary particles), to t = {} s, output in {}",
+                        "silt: {} with {} ({} fluid + {} boundary particles){over}, to t = {} s, output in {}",
                         scene.name,
                         scene.method(),
                         d.n_fluid,
@@ -322,7 +396,11 @@ fn main() -> ExitCode {
                         out_dir.display()
                     );
                 }
-                (silt_runner::run(&scene, &path, built.simulation, built.derived, &options(out_dir.clone())), out_dir)
+                let simulation = match split(built.simulation, processes) {
+                    Ok(s) => s,
+                    Err(code) => return code,
+                };
+                (silt_runner::run(&scene, &path, simulation, built.derived, &options(out_dir.clone())), out_dir)
             };
             match outcome {
                 Ok(outcome) => {
@@ -341,6 +419,7 @@ fn main() -> ExitCode {
                             }
                             ExitCode::SUCCESS
                         }
+                        RunStatus::Interrupted if rank != 0 => ExitCode::from(EXIT_INTERRUPTED),
                         RunStatus::Interrupted => {
                             eprintln!(
                                 "silt: interrupted at t = {:.6} s (step {}); checkpoint written: continue with\n      silt run --resume {}",
@@ -350,6 +429,7 @@ fn main() -> ExitCode {
                             );
                             ExitCode::from(EXIT_INTERRUPTED)
                         }
+                        RunStatus::Diverged if rank != 0 => ExitCode::from(EXIT_DIVERGED),
                         RunStatus::Diverged => {
                             if let Some(d) = &s.diagnosis {
                                 eprintln!("error: {d}");

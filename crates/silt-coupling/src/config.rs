@@ -222,4 +222,7 @@ pub enum SetupError {
     /// The pore-pressure module cannot run as given.
     #[error("pore pressure: {0}")]
     PorePressure(String),
+    /// The scene cannot run split over several processes (yet).
+    #[error("this scene cannot run on several processes: it has {0}")]
+    NotSplittable(String),
 }

@@ -4,7 +4,7 @@ use crate::outflow::Bounds;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
-use silt_particles::{Kind, ParticleId, Particles};
+use silt_particles::{CellOrder, Kind, ParticleId, Particles};
 
 /// Limits beyond which a run is declared diverged.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -47,7 +47,7 @@ impl Default for HealthLimits {
 }
 
 /// Why a run stopped.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum DivergenceReason {
     /// A position, velocity or pressure became NaN or infinite.
     NotFinite,
@@ -65,7 +65,7 @@ pub enum DivergenceReason {
 }
 
 /// A diagnosis: which step, when, what, and the worst particle.
-#[derive(Clone, Debug, PartialEq, Serialize, thiserror::Error)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, thiserror::Error)]
 #[error("diverged at step {step}, t = {time:.6} s: {detail}")]
 pub struct Divergence {
     /// Step that failed (the state is that after step `step − 1`).
@@ -82,8 +82,8 @@ pub struct Divergence {
     pub detail: String,
 }
 
-/// Per-step figures of the fluid, reduced in fixed-size chunks so that they are the same at any
-/// thread count.
+/// Per-step figures of the fluid, reduced column by column of the neighbour grid so that they are
+/// the same at any thread count, store order and number of processes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct StepStats {
     /// Fluid particles.
@@ -106,11 +106,25 @@ pub struct StepStats {
     non_finite_index: Option<usize>,
     /// First fluid particle past a closed side of the domain.
     escaped_index: Option<usize>,
+    /// Whether this process holds the particle with the largest n/n0 (always, on one process).
+    #[serde(skip)]
+    holds_worst_density: bool,
     /// Fluid particles past an open side of the domain (removed at the start of the next step).
     pub n_leaving: usize,
 }
 
-const CHUNK: usize = 4096;
+/// What the figures are taken with.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Figures {
+    /// Volume per particle per unit depth [m²].
+    pub particle_volume: Real,
+    /// Reference number density.
+    pub n0: Real,
+    /// Gravity for the potential energy [m/s²].
+    pub gravity: Vec2,
+    /// The domain's sides, for particles leaving or escaping.
+    pub bounds: Bounds,
+}
 
 impl StepStats {
     fn merge(mut self, o: StepStats) -> StepStats {
@@ -130,21 +144,25 @@ impl StepStats {
         self
     }
 
-    /// Computes the figures; `partials` is reused scratch. `bounds` say when a fluid particle
-    /// went through a wall and when it is leaving through an open side.
-    pub(crate) fn gather(
+    /// The figures of the particles of `columns` (of the last build's column order `order`),
+    /// one partial per column, each column's particles in the order's canonical sequence;
+    /// `partials` is reused scratch, one entry per column of `columns` on return. `bounds` say
+    /// when a fluid particle went through a wall and when it is leaving through an open side.
+    /// Sum the partials with [`total`](Self::total): the same bits whatever the store's order,
+    /// the thread count or the processes the columns are split over.
+    pub(crate) fn gather_columns(
         particles: &Particles,
-        particle_volume: Real,
-        n0: Real,
-        gravity: Vec2,
-        bounds: Bounds,
+        figures: Figures,
+        order: CellOrder<'_>,
+        columns: std::ops::Range<usize>,
         partials: &mut Vec<StepStats>,
-    ) -> StepStats {
-        let n = particles.len();
-        partials.resize(n.div_ceil(CHUNK), StepStats::default());
-        partials.par_iter_mut().enumerate().for_each(|(c, out)| {
+    ) {
+        let Figures { particle_volume, n0, gravity, bounds } = figures;
+        partials.resize(columns.len(), StepStats::default());
+        partials.par_iter_mut().zip(columns).for_each(|(out, c)| {
             let mut s = StepStats::default();
-            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+            for &i in order.column(c) {
+                let i = i as usize;
                 let (x, u, p) = (particles.position[i], particles.velocity[i], particles.pressure[i]);
                 if s.non_finite_index.is_none()
                     && !(x.x.is_finite() && x.y.is_finite() && u.x.is_finite() && u.y.is_finite() && p.is_finite())
@@ -178,11 +196,53 @@ impl StepStats {
             }
             *out = s;
         });
+    }
+
+    /// The partials of [`gather_columns`](Self::gather_columns) added column after column, the
+    /// mean density ratio divided out.
+    pub(crate) fn total(partials: &[StepStats]) -> StepStats {
         let mut total = partials.iter().fold(StepStats::default(), |a, &b| a.merge(b));
-        if total.n_fluid > 0 {
-            total.mean_density_ratio /= total.n_fluid as Real;
+        total.holds_worst_density = true;
+        total.finish()
+    }
+
+    fn finish(mut self) -> StepStats {
+        if self.n_fluid > 0 {
+            self.mean_density_ratio /= self.n_fluid as Real;
         }
-        total
+        self
+    }
+
+    /// Quantities a split run sums over the processes, per column partial.
+    pub(crate) const SUMMED: usize = 7;
+
+    /// This partial's summed quantities (see [`SUMMED`](Self::SUMMED)), appended to `out`.
+    pub(crate) fn push_sums(&self, out: &mut Vec<Real>) {
+        out.extend_from_slice(&[
+            self.n_fluid as Real,
+            self.kinetic_energy,
+            self.potential_energy,
+            self.momentum.x,
+            self.momentum.y,
+            self.mean_density_ratio,
+            self.n_leaving as Real,
+        ]);
+    }
+
+    /// The whole domain's figures: the sums of every process (`sums`, see
+    /// [`push_sums`](Self::push_sums)) and the largest speed and n/n0 (`largest`), with this
+    /// process's own particles to blame (its indices: kept only where they are the worst).
+    pub(crate) fn with_totals(mut self, sums: &[Real], largest_speed: Real, largest_density_ratio: Real) -> StepStats {
+        self.n_fluid = sums[0] as usize;
+        self.kinetic_energy = sums[1];
+        self.potential_energy = sums[2];
+        self.momentum = Vec2::new(sums[3], sums[4]);
+        self.mean_density_ratio = sums[5];
+        self.n_leaving = sums[6] as usize;
+        self.max_speed = largest_speed;
+        self.holds_worst_density = self.max_density_ratio >= largest_density_ratio;
+        self.max_density_ratio = largest_density_ratio;
+        self.finish()
     }
 
     /// Checks the figures against the limits. `released_energy` is the initial kinetic energy
@@ -216,7 +276,8 @@ impl StepStats {
                 format!("fluid particle {} left the domain at ({:.4}, {:.4}) m", particles.id[i].0, x.x, x.y),
             );
         }
-        if self.max_density_ratio > limits.max_density_ratio {
+        // On a split run the worst particle's process reports it, the others nothing.
+        if self.max_density_ratio > limits.max_density_ratio && self.holds_worst_density {
             let i = self.max_density_index;
             return fail(
                 DivergenceReason::Compressed,

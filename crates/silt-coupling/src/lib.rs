@@ -16,6 +16,7 @@ mod open;
 mod outflow;
 mod pore;
 mod probes;
+mod split;
 mod step;
 mod viscous;
 
@@ -28,5 +29,6 @@ pub use pore::PoreSettings;
 pub use probes::{Probe, connected_front};
 pub use silt_particles::Particles;
 pub use silt_pressure::PressureGradient;
+pub use split::{HALO_MARGIN, Split};
 pub use step::{RestoreError, Simulation, SimulationState, StepReport};
 pub use viscous::ViscousSolver;

@@ -490,6 +490,35 @@ impl OpenBoundaries {
         added || removed
     }
 
+    /// A split run's pass (no open boundaries, only open sides): removes and counts the fluid
+    /// particles of `owned` that have left through an open side; the other processes' copies
+    /// are left to their owners. Returns true if any was removed.
+    pub(crate) fn remove_lost_owned(
+        &mut self,
+        particles: &mut Particles,
+        owned: &[bool],
+        gravity: Vec2,
+        volume: Real,
+    ) -> bool {
+        if !self.bounds.sides.any() {
+            return false;
+        }
+        let mut remove = std::mem::take(&mut self.scratch.remove);
+        remove.clear();
+        remove.extend((0..particles.len()).map(|i| owned[i] && lost(particles, i, &self.bounds)));
+        let mut removed = false;
+        for i in (0..particles.len()).filter(|&i| remove[i]) {
+            self.work += particles.density[i] * volume * gravity.dot(&particles.position[i]);
+            self.lost += 1;
+            removed = true;
+        }
+        if removed {
+            particles.retain(|i| !remove[i]);
+        }
+        self.scratch.remove = remove;
+        removed
+    }
+
     /// The pressure every buffer particle is held at in this step's solve (NaN for the others),
     /// with the step's gravity `g`, or `None` (nothing held) without inlets and outlets: under
     /// an outlet's water level, hydrostatic below it, `ρ g·(x − x_level)`; otherwise, when the

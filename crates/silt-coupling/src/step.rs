@@ -8,10 +8,12 @@ use crate::config::{BodyState, Params, Phase, SetupError};
 use crate::health::{Divergence, StepStats};
 use crate::open::{OpenBoundaries, OpenBoundary};
 use crate::outflow::{Bounds, OpenSides};
+use crate::split::{self, Split};
 use crate::viscous::ViscousSolver;
 use serde::Serialize;
 use silt_math::{Real, Vec2};
 use silt_operators::{KernelWeight, Reference};
+use silt_parallel::Processes;
 use silt_particles::{Kind, NeighbourList, NeighbourSearch, Particles};
 use silt_pressure::{CflSignal, Method, Policy, PressureReport, PressureSolver};
 use silt_rheology::Rheology;
@@ -56,6 +58,12 @@ struct Scratch {
     shear_velocity: Vec<Vec2>,
     /// Particles whose own velocity enters the no-slip mirror: fluid and open-boundary buffers.
     flowing: Vec<bool>,
+    /// On a split run, the particles of this process's slab by the column of their position
+    /// at the step's start (see `split`).
+    owned: Vec<bool>,
+    /// On a split run, the column partials of the step's figures, and their sums.
+    column_partials: Vec<Real>,
+    column_totals: Vec<Real>,
 }
 
 /// Everything that, together with the scene, determines the rest of a run: restoring it into a
@@ -129,6 +137,11 @@ pub struct Simulation {
     /// Work done on the fluid by the x component of gravity when x is periodic [J/m]: wrapped
     /// positions cannot carry that potential energy.
     periodic_work: Real,
+    /// The slab of a domain split over several processes, when the run is split.
+    split: Option<Split>,
+    /// On a split run, the fluid lost through open sides by all processes so far, and the
+    /// energy it took away [J/m] (each process counts only its own particles).
+    split_lost: (u64, Real),
 }
 
 /// Why a scene cannot run in a build without the physics modules, if it cannot.
@@ -213,6 +226,8 @@ impl Simulation {
             last_report: StepReport::default(),
             max_kinematic_viscosity: 0.0,
             periodic_work: 0.0,
+            split: None,
+            split_lost: (0, 0.0),
         };
         sim.find_open_sides();
         sim.settle_initial_state();
@@ -332,6 +347,188 @@ impl Simulation {
         Ok(())
     }
 
+    /// Splits the run over the processes of `processes` (issue 17): slabs along x balanced by
+    /// the particles per column, each process keeping its slab's particles and the halo copies
+    /// beside it (see the `split` module). Every process calls this with a simulation built from
+    /// the same scene (and restored from the same state, if any); each then steps its slab, and
+    /// the whole domain's figures, frames and state come from the collective calls
+    /// ([`gather_particles`](Self::gather_particles), [`gathered_state`](Self::gathered_state)).
+    /// On one process this is the unsplit run. Refused for what a split run cannot do yet.
+    pub fn split_over(mut self, processes: Box<dyn Processes + Send>) -> Result<Self, SetupError> {
+        if let Some(what) = split::unsupported(
+            self.pressure_method(),
+            self.params.viscous_solver != ViscousSolver::Explicit,
+            self.params.pore_pressure.is_some(),
+            self.open.len() > 0,
+            self.params.periodic_x,
+        ) {
+            return Err(SetupError::NotSplittable(what.to_string()));
+        }
+        let stages = self.modules.neighbour_stages();
+        let (split, keep) = Split::new(processes, &self.search, &self.scratch.built_at, stages)
+            .map_err(|e| SetupError::NotSplittable(e.to_string()))?;
+        // Each process's counts start from its own particles: only the first keeps the totals
+        // a restored state brought.
+        self.split_lost = (self.open.lost(), self.open.work());
+        if split.rank() != 0 {
+            self.open.restore(0.0, Vec::new(), 0);
+        }
+        let mut built_at = std::mem::take(&mut self.scratch.built_at);
+        let mut k = 0;
+        built_at.retain(|_| {
+            k += 1;
+            keep[k - 1]
+        });
+        self.particles.retain(|i| keep[i]);
+        // The list as it was built, for the kept particles: the same rows as on one process.
+        self.search.build_by_id(&built_at, &self.particles.id, &mut self.list);
+        self.scratch.built_at = built_at;
+        let mut split = split;
+        split.index(&self.particles, self.search.cell_columns());
+        self.split = Some(split);
+        Ok(self)
+    }
+
+    /// The split of a run over several processes, if it is split.
+    pub fn split(&self) -> Option<&Split> {
+        self.split.as_ref()
+    }
+
+    /// The whole domain's particles in id order: on a split run a collective call that every
+    /// process makes, the particles gathered on the first (`None` on the others); otherwise
+    /// this simulation's particles.
+    pub fn gather_particles(&mut self) -> Option<Particles> {
+        match &mut self.split {
+            Some(split) => split
+                .gather_on_first(&self.particles, &self.scratch.built_at, &self.search)
+                .expect("the processes exchange records of one layout")
+                .map(|(particles, _)| particles),
+            None => {
+                let mut all = self.particles.clone();
+                split::sort_by_id(&mut all);
+                Some(all)
+            }
+        }
+    }
+
+    /// The state to save for a restart, of the whole domain: on a split run a collective call,
+    /// the state gathered on the first process (`None` on the others), which resumes on any
+    /// number of processes; otherwise [`state`](Self::state).
+    pub fn gathered_state(&mut self) -> Option<SimulationState> {
+        let Some(split) = &mut self.split else { return Some(self.state()) };
+        let gathered = split
+            .gather_on_first(&self.particles, &self.scratch.built_at, &self.search)
+            .expect("the processes exchange records of one layout");
+        let (particles, built_at) = gathered?;
+        let mut state = self.state();
+        state.particles = particles;
+        state.built_at = built_at;
+        (state.fluid_lost, state.open_work) = self.split_lost;
+        Some(state)
+    }
+
+    /// On a split run, every process's particle count (its slab's, by position), on the first
+    /// process (`None` on the others; a collective call); on one process, the one count.
+    pub fn particles_per_process(&mut self) -> Option<Vec<usize>> {
+        let Some(split) = &mut self.split else { return Some(vec![self.particles.len()]) };
+        let own = split.own_columns();
+        let count = self.particles.position.iter().filter(|x| own.contains(&self.search.column_of(**x))).count();
+        let mut all = Vec::new();
+        split.gather_bytes(&(count as u64).to_le_bytes(), &mut all);
+        (split.rank() == 0).then(|| {
+            all.iter()
+                .map(|b| b.get(..8).map_or(0, |b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize))
+                .collect()
+        })
+    }
+
+    /// Flags true on any process of a split run (a collective call; on one process, the flags
+    /// themselves): decisions that must be the same everywhere, such as stopping or saving.
+    pub fn agree_any(&self, flags: [bool; 2]) -> (bool, bool) {
+        match &self.split {
+            Some(split) => (split.any(flags[0]), split.any(flags[1])),
+            None => (flags[0], flags[1]),
+        }
+    }
+
+    /// The particles of this process's slab, by the column of their position: all of them on
+    /// an unsplit run.
+    fn mark_owned(&mut self) {
+        let mut owned = std::mem::take(&mut self.scratch.owned);
+        owned.clear();
+        match &self.split {
+            Some(split) => {
+                let search = &self.search;
+                owned.extend(self.particles.position.iter().map(|x| split.owns_column(search.column_of(*x))));
+            }
+            None => owned.resize(self.particles.len(), true),
+        }
+        self.scratch.owned = owned;
+    }
+
+    /// Deals a split run's particles out again (see `split`): with `rebuild`, as the list is
+    /// rebuilt at the current positions (the store then sorted by cell); otherwise keeping the
+    /// list of the last build, rebuilt from the positions it was built at.
+    fn repartition(&mut self, rebuild: bool) {
+        let Some(mut split) = self.split.take() else { return };
+        let built_at = (!rebuild).then_some(self.scratch.built_at.as_slice());
+        let (particles, built_at) = split
+            .repartition(&self.particles, built_at, &self.search)
+            .expect("the processes exchange records of one layout");
+        self.particles = particles;
+        if rebuild {
+            self.reorder();
+        } else {
+            self.search.build_by_id(&built_at, &self.particles.id, &mut self.list);
+            self.scratch.built_at = built_at;
+        }
+        split.index(&self.particles, self.search.cell_columns());
+        split.stale = false;
+        self.split = Some(split);
+        self.mark_owned();
+    }
+
+    /// On a split run, the pressure report's count of free-surface particles (under WC, the
+    /// only method a split run takes: fluid at zero pressure) over every process's own columns,
+    /// not over its store, halo copies included.
+    fn count_free_surface_over_processes(&mut self, report: &mut PressureReport) {
+        let Some(split) = &mut self.split else { return };
+        let order = self.search.cell_columns();
+        let p = &self.particles;
+        let own = split.own_columns();
+        let here = own
+            .flat_map(|c| order.column(c).iter())
+            .filter(|&&i| p.kind[i as usize] == Kind::Fluid && p.pressure[i as usize] <= 0.0)
+            .count();
+        let mut all = Vec::new();
+        split.processes().gather_all(&[here as Real], &mut all);
+        report.n_free_surface = all.iter().map(|&n| n as usize).sum();
+    }
+
+    /// A step's failure agreed by every process of a split run: the first failing process's
+    /// diagnosis (with its particle's position), or none; on one process, `result` itself.
+    fn agree<T>(&mut self, result: Result<T, Divergence>) -> Result<T, Divergence> {
+        let Some(split) = &mut self.split else { return result };
+        let mut message = Vec::new();
+        if let Err(d) = &result {
+            let mut d = d.clone();
+            if let (Some(id), None) = (d.particle, d.position)
+                && let Some(i) = self.particles.id.iter().position(|&x| x == id)
+            {
+                d.position = Some((self.particles.position[i].x, self.particles.position[i].y));
+            }
+            message = serde_json::to_vec(&d).expect("a diagnosis serialises");
+        }
+        let first = split.first_message(&message);
+        match (result, first.is_empty()) {
+            (Ok(value), true) => Ok(value),
+            (result, _) => Err(serde_json::from_slice(&first).unwrap_or_else(|_| match result {
+                Err(d) => d,
+                Ok(_) => unreachable!("a message only comes from a failure"),
+            })),
+        }
+    }
+
     /// The sediment phase of the pore-pressure module, when it is on.
     pub fn pore_sediment_phase(&self) -> Option<u16> {
         self.params.pore_pressure.map(|p| p.sediment_phase)
@@ -396,7 +593,7 @@ impl Simulation {
     /// Fluid particles that left through the open sides of the domain so far (removed at the
     /// start of the step after they crossed).
     pub fn fluid_lost(&self) -> u64 {
-        self.open.lost()
+        if self.split.is_some() { self.split_lost.0 } else { self.open.lost() }
     }
 
     /// The sides of the domain no wall closes.
@@ -487,11 +684,16 @@ impl Simulation {
                 std::mem::swap(&mut self.particles, &mut self.last_good);
                 // The list (and the positions it was built at) may have been rebuilt for a
                 // changed particle set: rebuild it for the restored one, so that the state
-                // saved at a divergence is consistent.
-                self.build_neighbours();
+                // saved at a divergence is consistent. A split run deals its restored
+                // particles out again (the halo lists were those of the failed step's store).
+                self.open.rollback();
+                if self.split.is_some() {
+                    self.repartition(true);
+                } else {
+                    self.build_neighbours();
+                }
                 self.time = time;
                 self.step = step;
-                self.open.rollback();
                 Err(d)
             }
         }
@@ -520,7 +722,9 @@ impl Simulation {
         self.evolve_number_density(dt);
 
         // 6. Pressure p^{k+1} from n*.
-        let pressure = self.solve_pressure(dt, gravity)?;
+        let pressure = self.solve_pressure(dt, gravity);
+        let mut pressure = self.agree(pressure)?;
+        self.count_free_surface_over_processes(&mut pressure);
 
         // 7. Correct: u = u* − α Δt/ρ ∇p^{k+1}, x = x* + Δt u'; then shift, when switched on.
         self.correct(dt);

@@ -9,12 +9,16 @@
 //! same order as on one process.
 //!
 //! [`Processes`] is what the reductions need of the transport: [`OneProcess`] for a run on one
-//! process, and with the cargo feature `mpi`, `mpi_world::World` over MPI.
+//! process, [`Threads`] for several processes as threads of one (the tests of a split run), and
+//! with the cargo feature `mpi`, `mpi_world::World` over MPI.
 
 #![warn(missing_docs)]
 
 #[cfg(feature = "mpi")]
 pub mod mpi_world;
+mod threads;
+
+pub use threads::Threads;
 
 /// The processes of a run, as the reductions see them.
 pub trait Processes {
@@ -30,6 +34,11 @@ pub trait Processes {
 
     /// The largest of every process's `local` (order-free, so the same bits anywhere).
     fn max(&self, local: f64) -> f64;
+
+    /// Every process sends `outgoing[r]` to each rank `r` (empty for none) and receives into
+    /// `incoming[r]` what rank `r` sent to it: an all-to-all of bytes, the particle records of
+    /// a halo refresh or a migration. Both slices are `size()` long.
+    fn exchange(&self, outgoing: &[Vec<u8>], incoming: &mut [Vec<u8>]);
 }
 
 /// A run on one process: the reductions are the local values.
@@ -52,6 +61,10 @@ impl Processes for OneProcess {
 
     fn max(&self, local: f64) -> f64 {
         local
+    }
+
+    fn exchange(&self, outgoing: &[Vec<u8>], incoming: &mut [Vec<u8>]) {
+        incoming[0].clone_from(&outgoing[0]);
     }
 }
 
@@ -88,6 +101,9 @@ mod tests {
         }
         fn max(&self, local: f64) -> f64 {
             self.parts.iter().flatten().copied().fold(local, f64::max)
+        }
+        fn exchange(&self, _outgoing: &[Vec<u8>], _incoming: &mut [Vec<u8>]) {
+            unreachable!("not used by the sums")
         }
     }
 

@@ -2,7 +2,7 @@
 
 use crate::Processes;
 use mpi::collective::SystemOperation;
-use mpi::datatype::PartitionMut;
+use mpi::datatype::{Partition, PartitionMut};
 use mpi::topology::SimpleCommunicator;
 use mpi::traits::*;
 use std::cell::RefCell;
@@ -13,17 +13,57 @@ pub struct World {
     world: SimpleCommunicator,
     /// Per-rank counts and displacements of a gather, reused (no allocation per reduction).
     layout: RefCell<(Vec<mpi::Count>, Vec<mpi::Count>)>,
+    /// An exchange's send and receive buffers, counts and displacements, reused.
+    exchange: RefCell<ExchangeBuffers>,
     // Declared last, dropped last: finalises MPI after the communicator.
     _universe: mpi::environment::Universe,
 }
 
 impl World {
-    /// Initialises MPI; `None` if it was initialised already in this process.
+    /// Initialises MPI at the thread level `MPI_THREAD_SERIALIZED` (calls from any one thread
+    /// at a time: the run's loop moves to a worker of rayon's pool); `None` if MPI was
+    /// initialised already in this process or the library cannot give that level.
     pub fn initialize() -> Option<Self> {
-        let universe = mpi::initialize()?;
+        let (universe, level) = mpi::initialize_with_threading(mpi::Threading::Serialized)?;
+        if level < mpi::Threading::Serialized {
+            return None;
+        }
         let world = universe.world();
-        Some(Self { world, layout: RefCell::new((Vec::new(), Vec::new())), _universe: universe })
+        Some(Self {
+            world,
+            layout: RefCell::new((Vec::new(), Vec::new())),
+            exchange: RefCell::new(ExchangeBuffers::default()),
+            _universe: universe,
+        })
     }
+}
+
+// SAFETY: the communicator is a handle that MPI lets any thread use at the level
+// `MPI_THREAD_SERIALIZED`, which `initialize` insists on, as long as no two threads call at
+// once. A `World` is not `Sync` (its buffers are `RefCell`s), so moving it to another thread
+// leaves one thread that can call through it.
+unsafe impl Send for World {}
+
+/// The flat buffers of an all-to-all of bytes.
+#[derive(Default)]
+struct ExchangeBuffers {
+    send: Vec<u8>,
+    send_counts: Vec<mpi::Count>,
+    send_displacements: Vec<mpi::Count>,
+    receive: Vec<u8>,
+    receive_counts: Vec<mpi::Count>,
+    receive_displacements: Vec<mpi::Count>,
+}
+
+/// Running starts of consecutive blocks of the given lengths.
+fn displacements(counts: &[mpi::Count], into: &mut Vec<mpi::Count>) -> mpi::Count {
+    into.clear();
+    let mut start = 0;
+    for &count in counts {
+        into.push(start);
+        start += count;
+    }
+    start
 }
 
 impl Processes for World {
@@ -40,12 +80,7 @@ impl Processes for World {
         let (counts, displacements) = &mut *layout;
         counts.resize(self.size(), 0);
         self.world.all_gather_into(&(local.len() as mpi::Count), &mut counts[..]);
-        displacements.clear();
-        let mut start = 0;
-        for &count in counts.iter() {
-            displacements.push(start);
-            start += count;
-        }
+        let start = self::displacements(counts, displacements);
         all.clear();
         all.resize(start as usize, 0.0);
         let mut partition = PartitionMut::new(&mut all[..], &counts[..], &displacements[..]);
@@ -56,5 +91,35 @@ impl Processes for World {
         let mut largest = local;
         self.world.all_reduce_into(&local, &mut largest, SystemOperation::max());
         largest
+    }
+
+    fn exchange(&self, outgoing: &[Vec<u8>], incoming: &mut [Vec<u8>]) {
+        let mut buffers = self.exchange.borrow_mut();
+        let b = &mut *buffers;
+        let size = self.size();
+        b.send.clear();
+        b.send_counts.clear();
+        for part in outgoing {
+            b.send.extend_from_slice(part);
+            b.send_counts.push(part.len() as mpi::Count);
+        }
+        displacements(&b.send_counts, &mut b.send_displacements);
+        b.receive_counts.resize(size, 0);
+        self.world.all_to_all_into(&b.send_counts[..], &mut b.receive_counts[..]);
+        let total = displacements(&b.receive_counts, &mut b.receive_displacements);
+        // Never an empty buffer: an empty byte slice's dangling address is 1, which Open MPI
+        // takes for MPI_IN_PLACE (and refuses as a receive buffer). The counts say what is used.
+        if b.send.is_empty() {
+            b.send.push(0);
+        }
+        b.receive.resize((total as usize).max(1), 0);
+        let send = Partition::new(&b.send[..], &b.send_counts[..], &b.send_displacements[..]);
+        let mut receive = PartitionMut::new(&mut b.receive[..], &b.receive_counts[..], &b.receive_displacements[..]);
+        self.world.all_to_all_varcount_into(&send, &mut receive);
+        for (from, into) in incoming.iter_mut().enumerate() {
+            let start = b.receive_displacements[from] as usize;
+            into.clear();
+            into.extend_from_slice(&b.receive[start..start + b.receive_counts[from] as usize]);
+        }
     }
 }

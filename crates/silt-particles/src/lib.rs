@@ -20,4 +20,4 @@ pub use decomposition::{DecompositionError, Slabs};
 pub use neighbours::{
     CellOrder, NeighbourList, NeighbourSearch, brute_force_neighbours, brute_force_neighbours_periodic_x,
 };
-pub use store::{BodyId, Kind, NewParticle, ParticleId, Particles, PhaseId};
+pub use store::{BodyId, Kind, NewParticle, ParticleId, Particles, PhaseId, RecordError};

@@ -111,6 +111,82 @@ pub struct Particles {
     scratch: Scratch,
 }
 
+/// Bytes of a record's fixed part: id, kind, tracer, phase, body and eight reals.
+const RECORD_BASE: usize = 8 + 1 + 1 + 2 + 4 + 8 * 8;
+
+/// A particle record that does not fit the store it is read into.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum RecordError {
+    /// The bytes are not whole records of this store's layout.
+    #[error("{bytes} bytes are not whole particle records of {record} bytes (the stores carry different columns)")]
+    Length {
+        /// Bytes received.
+        bytes: usize,
+        /// Bytes of one record.
+        record: usize,
+    },
+    /// A byte that is no particle kind.
+    #[error("particle record with kind {0}, not 0 (fluid), 1 (wall) or 2 (dummy)")]
+    Kind(u8),
+    /// A record for another particle than the one it was to overwrite.
+    #[error("particle record for id {found} where id {expected} was expected (halo lists out of step)")]
+    Id {
+        /// The id in the store.
+        expected: u64,
+        /// The id in the record.
+        found: u64,
+    },
+}
+
+/// One particle record, read.
+struct Record {
+    id: ParticleId,
+    kind: Kind,
+    tracer: u8,
+    phase: PhaseId,
+    body: BodyId,
+    position: Vec2,
+    velocity: Vec2,
+    /// Pressure, density, viscosity, number density.
+    reals: [Real; 4],
+    evolved: Real,
+    pore: (Real, Real),
+}
+
+impl Record {
+    fn read(bytes: &[u8], evolved: bool, pore: bool) -> Result<Record, RecordError> {
+        let u64_at = |k: usize| u64::from_le_bytes(bytes[k..k + 8].try_into().expect("8 bytes"));
+        let real_at = |k: usize| Real::from_bits(u64_at(k));
+        let kind = match bytes[8] {
+            0 => Kind::Fluid,
+            1 => Kind::Wall,
+            2 => Kind::Dummy,
+            other => return Err(RecordError::Kind(other)),
+        };
+        let phase = PhaseId(u16::from_le_bytes([bytes[10], bytes[11]]));
+        let body = BodyId(u32::from_le_bytes(bytes[12..16].try_into().expect("4 bytes")));
+        let real = |k: usize| real_at(16 + 8 * k);
+        let extra = RECORD_BASE;
+        Ok(Record {
+            id: ParticleId(u64_at(0)),
+            kind,
+            tracer: bytes[9],
+            phase,
+            body,
+            position: Vec2::new(real(0), real(1)),
+            velocity: Vec2::new(real(2), real(3)),
+            reals: [real(4), real(5), real(6), real(7)],
+            evolved: if evolved { real_at(extra) } else { Real::NAN },
+            pore: if pore {
+                let at = extra + 8 * usize::from(evolved);
+                (real_at(at), real_at(at + 8))
+            } else {
+                (Real::NAN, 0.0)
+            },
+        })
+    }
+}
+
 /// Reused buffers for [`Particles::permute`], so that reordering does not allocate in steady
 /// state: the columns are permuted in place, so one flag per particle is all it needs.
 #[derive(Clone, Debug, Default)]
@@ -247,6 +323,119 @@ impl Particles {
             gather(&mut self.pore_pressure, done, order, increasing);
         }
         gather(&mut self.tracer, done, order, increasing);
+    }
+
+    /// Bytes of one particle's record ([`encode`](Self::encode)) in this store's layout: every
+    /// column, the optional ones when carried.
+    pub fn record_len(&self) -> usize {
+        RECORD_BASE + 8 * (usize::from(self.carries_evolved) + 2 * usize::from(self.carries_pore))
+    }
+
+    /// Appends particle `i`'s record, every column in little-endian bytes, to `out`: what a
+    /// split run sends another process for a halo copy or a migration.
+    pub fn encode(&self, i: usize, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.id[i].0.to_le_bytes());
+        out.push(self.kind[i] as u8);
+        out.push(self.tracer[i]);
+        out.extend_from_slice(&self.phase[i].0.to_le_bytes());
+        out.extend_from_slice(&self.body[i].0.to_le_bytes());
+        let mut real = |v: Real| out.extend_from_slice(&v.to_le_bytes());
+        for v in [
+            self.position[i].x,
+            self.position[i].y,
+            self.velocity[i].x,
+            self.velocity[i].y,
+            self.pressure[i],
+            self.density[i],
+            self.viscosity[i],
+            self.number_density[i],
+        ] {
+            real(v);
+        }
+        if self.carries_evolved {
+            real(self.evolved_number_density[i]);
+        }
+        if self.carries_pore {
+            real(self.solid_fraction[i]);
+            real(self.pore_pressure[i]);
+        }
+    }
+
+    /// Appends the particles of `records` (whole records of [`encode`](Self::encode), from a
+    /// store with the same optional columns), keeping their ids. Returns how many it added.
+    pub fn push_records(&mut self, records: &[u8]) -> Result<usize, RecordError> {
+        let len = self.record_len();
+        if !records.len().is_multiple_of(len) {
+            return Err(RecordError::Length { bytes: records.len(), record: len });
+        }
+        for record in records.chunks_exact(len) {
+            let fields = Record::read(record, self.carries_evolved, self.carries_pore)?;
+            self.id.push(fields.id);
+            self.kind.push(fields.kind);
+            self.tracer.push(fields.tracer);
+            self.phase.push(fields.phase);
+            self.body.push(fields.body);
+            self.position.push(fields.position);
+            self.velocity.push(fields.velocity);
+            self.pressure.push(fields.reals[0]);
+            self.density.push(fields.reals[1]);
+            self.viscosity.push(fields.reals[2]);
+            self.number_density.push(fields.reals[3]);
+            if self.carries_evolved {
+                self.evolved_number_density.push(fields.evolved);
+            }
+            if self.carries_pore {
+                self.solid_fraction.push(fields.pore.0);
+                self.pore_pressure.push(fields.pore.1);
+            }
+            self.next_id = self.next_id.max(fields.id.0 + 1);
+        }
+        Ok(records.len() / len)
+    }
+
+    /// Overwrites the particles at `indices` from `records`, one record each in the same order,
+    /// each record's id that of the particle it overwrites (a halo refresh).
+    pub fn overwrite_records(&mut self, indices: &[u32], records: &[u8]) -> Result<(), RecordError> {
+        let len = self.record_len();
+        if records.len() != indices.len() * len {
+            return Err(RecordError::Length { bytes: records.len(), record: len });
+        }
+        for (&i, record) in indices.iter().zip(records.chunks_exact(len)) {
+            let i = i as usize;
+            let fields = Record::read(record, self.carries_evolved, self.carries_pore)?;
+            if fields.id != self.id[i] {
+                return Err(RecordError::Id { expected: self.id[i].0, found: fields.id.0 });
+            }
+            self.kind[i] = fields.kind;
+            self.tracer[i] = fields.tracer;
+            self.phase[i] = fields.phase;
+            self.body[i] = fields.body;
+            self.position[i] = fields.position;
+            self.velocity[i] = fields.velocity;
+            self.pressure[i] = fields.reals[0];
+            self.density[i] = fields.reals[1];
+            self.viscosity[i] = fields.reals[2];
+            self.number_density[i] = fields.reals[3];
+            if self.carries_evolved {
+                self.evolved_number_density[i] = fields.evolved;
+            }
+            if self.carries_pore {
+                self.solid_fraction[i] = fields.pore.0;
+                self.pore_pressure[i] = fields.pore.1;
+            }
+        }
+        Ok(())
+    }
+
+    /// An empty store with this one's optional columns and id counter (to be filled from
+    /// records).
+    pub fn empty_like(&self) -> Particles {
+        Particles {
+            carries_evolved: self.carries_evolved,
+            carries_pore: self.carries_pore,
+            next_id: self.next_id,
+            ..Particles::default()
+        }
     }
 
     /// Copies `other` into `self`, reusing `self`'s allocations (for keeping a last good state).

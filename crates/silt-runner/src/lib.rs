@@ -83,6 +83,10 @@ pub struct RunSummary {
     pub n_particles: usize,
     /// Fluid particles at the end.
     pub n_fluid: usize,
+    /// Processes the run was split over (1 for a run on one).
+    pub n_processes: usize,
+    /// Particles each process held at the end (its slab's; one entry on one process).
+    pub particles_per_process: Vec<usize>,
     /// Fluid particles that left through the open sides of the domain (no wall there) and were
     /// removed.
     pub fluid_lost: u64,
@@ -117,6 +121,43 @@ pub struct RunSummary {
     /// Simulated time this segment of the run started from [s]: 0, or the checkpoint's time
     /// when resumed.
     pub started_at_time: f64,
+}
+
+impl RunSummary {
+    /// What a process of a split run that does not write returns: its own figures, without
+    /// the whole domain's (which the first process gathers and writes).
+    fn of_follower(
+        (scene, scene_file): (&Scene, &Path),
+        sim: &Simulation,
+        derived: DerivedQuantities,
+        (status, diagnosis): (RunStatus, Option<Divergence>),
+        started_at_time: f64,
+    ) -> Self {
+        RunSummary {
+            scene: scene.name.clone(),
+            scene_file: scene_file.display().to_string(),
+            pressure_method: sim.pressure_method(),
+            n_particles: sim.particles.len(),
+            n_fluid: sim.last_report().stats.n_fluid,
+            n_processes: sim.split().map_or(1, |s| s.size()),
+            particles_per_process: Vec::new(),
+            fluid_lost: sim.fluid_lost(),
+            n_steps: sim.step,
+            wall_seconds: 0.0,
+            end_time: scene.end_time,
+            simulated_time: sim.time,
+            mean_dt: 0.0,
+            min_dt: 0.0,
+            particle_steps_per_second: 0.0,
+            n_frames: 0,
+            memory_bytes_per_particle_at_end: sim.heap_bytes() as f64 / sim.particles.len().max(1) as f64,
+            status,
+            diagnosis,
+            derived,
+            checkpoint: None,
+            started_at_time,
+        }
+    }
 }
 
 /// Probe time series kept in memory for validation.
@@ -168,27 +209,46 @@ struct Writer<'a> {
     scene: &'a Scene,
     out_dir: &'a Path,
     frames: Vec<(Real, String)>,
-    diagnostics: csv::Writer<std::fs::File>,
+    /// The open `diagnostics.csv`; `None` on the processes of a split run that do not write.
+    diagnostics: Option<csv::Writer<std::fs::File>>,
     probes: &'a [Probe],
     series: ProbeSeries,
     write_frames: bool,
 }
 
 impl Writer<'_> {
-    fn frame(&mut self, sim: &Simulation, name: String) -> Result<(), OutputError> {
+    /// A frame of the whole domain, its particles in id order (so that a split run's frames are
+    /// those of one process). On a split run a collective call; only the first process writes.
+    fn frame(&mut self, sim: &mut Simulation, name: String) -> Result<(), OutputError> {
         if !self.write_frames {
             return Ok(());
         }
+        let time = sim.time;
+        let Some(all) = sim.gather_particles() else {
+            self.frames.push((time, name));
+            return Ok(());
+        };
         let path = self.out_dir.join(&name);
         let o = &self.scene.output;
-        vtk::write_vtu(&path, &sim.particles, &o.fields, sim.reference().n0, o.boundary_particles)
-            .map_err(io_err(&path))?;
-        self.frames.push((sim.time, name));
+        vtk::write_vtu(&path, &all, &o.fields, sim.reference().n0, o.boundary_particles).map_err(io_err(&path))?;
+        self.frames.push((time, name));
         let pvd = self.out_dir.join(format!("{}.pvd", self.scene.name));
         vtk::write_pvd(&pvd, &self.frames).map_err(io_err(&pvd))
     }
 
-    fn row(&mut self, sim: &Simulation) -> Result<(), OutputError> {
+    /// A row of `diagnostics.csv` and the probes' values, of the whole domain (a collective
+    /// call on a split run; only the first process writes).
+    fn row(&mut self, sim: &mut Simulation) -> Result<(), OutputError> {
+        match on_whole(sim, |whole| self.row_of(whole)) {
+            Some(written) => written,
+            None => {
+                self.series.time.push(sim.time);
+                Ok(())
+            }
+        }
+    }
+
+    fn row_of(&mut self, sim: &Simulation) -> Result<(), OutputError> {
         let r = sim.last_report();
         let s = &r.stats;
         let mut record = vec![
@@ -217,8 +277,32 @@ impl Writer<'_> {
             record.push(format!("{v:.9e}"));
         }
         let path = self.out_dir.join("diagnostics.csv");
-        self.diagnostics.write_record(&record).map_err(|e| io_err(&path)(e.into()))
+        match &mut self.diagnostics {
+            Some(d) => d.write_record(&record).map_err(|e| io_err(&path)(e.into())),
+            None => Ok(()),
+        }
     }
+
+    fn flush(&mut self, path: &Path) -> Result<(), OutputError> {
+        match &mut self.diagnostics {
+            Some(d) => d.flush().map_err(io_err(path)),
+            None => Ok(()),
+        }
+    }
+}
+
+/// `f` on the whole domain: on a split run a collective call in which every process sends its
+/// slab's particles to the first, which runs `f` with them in place of its own (the others get
+/// `None`); on one process `f` on the simulation as it is.
+fn on_whole<R>(sim: &mut Simulation, f: impl FnOnce(&Simulation) -> R) -> Option<R> {
+    if sim.split().is_none() {
+        return Some(f(sim));
+    }
+    let mut all = sim.gather_particles()?;
+    std::mem::swap(&mut sim.particles, &mut all);
+    let result = f(sim);
+    std::mem::swap(&mut sim.particles, &mut all);
+    Some(result)
 }
 
 /// Column names of `diagnostics.csv` before the probe columns.
@@ -313,9 +397,16 @@ fn run_in_pool(
     resumed: Option<RunnerState>,
 ) -> Result<RunOutcome, OutputError> {
     let out_dir = options.out_dir.as_path();
-    std::fs::create_dir_all(out_dir).map_err(io_err(out_dir))?;
+    // On a split run the first process writes every file; the others take part in the
+    // collective calls that gather what it writes.
+    let writes = sim.split().is_none_or(|s| s.rank() == 0);
     let diag_path = out_dir.join("diagnostics.csv");
-    let diagnostics = open_diagnostics(&diag_path, scene, resumed.as_ref().map(|r| r.diagnostics_bytes))?;
+    let diagnostics = if writes {
+        std::fs::create_dir_all(out_dir).map_err(io_err(out_dir))?;
+        Some(open_diagnostics(&diag_path, scene, resumed.as_ref().map(|r| r.diagnostics_bytes))?)
+    } else {
+        None
+    };
     let started_at_time = sim.time;
     let resumed_at = resumed.as_ref().map(|_| sim.time);
     let frame_interval = scene.output.frame_interval;
@@ -344,9 +435,11 @@ fn run_in_pool(
     });
     let bed_csv = out_dir.join("bed_profiles.csv");
     let scour_csv = out_dir.join("scour.csv");
-    let sample_bed = |sim: &Simulation| -> Result<(), OutputError> {
+    let sample_bed = |sim: &mut Simulation| -> Result<(), OutputError> {
         let Some((b, phase, x_min, x_max)) = bed else { return Ok(()) };
-        let profile = BedProfile::of(sim, b, phase, x_min, x_max);
+        let Some(profile) = on_whole(sim, |whole| BedProfile::of(whole, b, phase, x_min, x_max)) else {
+            return Ok(());
+        };
         let (mut rows, mut scour) = (String::new(), String::new());
         profile.csv_rows(&mut rows);
         profile.scour_row(b.length_scale, &mut scour);
@@ -358,24 +451,26 @@ fn run_in_pool(
         Ok(())
     };
     if bed.is_some() {
-        if resumed_at.is_some() {
+        if !writes {
+            sample_bed(&mut sim)?;
+        } else if resumed_at.is_some() {
             bed::cut_after(&bed_csv, sim.time).map_err(io_err(&bed_csv))?;
             bed::cut_after(&scour_csv, sim.time).map_err(io_err(&scour_csv))?;
         } else {
             vtk::write_atomically(&bed_csv, bed::BED_PROFILE_HEADER.as_bytes()).map_err(io_err(&bed_csv))?;
             vtk::write_atomically(&scour_csv, bed::SCOUR_HEADER.as_bytes()).map_err(io_err(&scour_csv))?;
-            sample_bed(&sim)?;
+            sample_bed(&mut sim)?;
         }
     }
-    let bar = if options.progress { ProgressBar::new(1000) } else { ProgressBar::hidden() };
+    let bar = if options.progress && writes { ProgressBar::new(1000) } else { ProgressBar::hidden() };
     bar.set_style(
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {percent:>3}% {msg} ETA {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let started = Instant::now();
     if started_at_time == 0.0 && sim.step == 0 {
-        w.frame(&sim, format!("frame_{:05}.vtu", 0))?;
-        w.row(&sim)?;
+        w.frame(&mut sim, format!("frame_{:05}.vtu", 0))?;
+        w.row(&mut sim)?;
     }
     let end_time = scene.end_time;
     let profile_times: Vec<Real> = scene.output.profiles.as_ref().map_or(Vec::new(), |p| p.times.clone());
@@ -388,13 +483,16 @@ fn run_in_pool(
     let checkpoint_interval = std::time::Duration::from_secs_f64(scene.output.checkpoint_interval.min(1e9));
     let prior_wall = progress.wall_seconds;
     // Saves the whole state; the run's results do not depend on when this happens.
-    let save = |w: &mut Writer<'_>, sim: &Simulation, progress: &mut RunnerState| -> Result<PathBuf, OutputError> {
-        w.diagnostics.flush().map_err(io_err(&diag_path))?;
+    // On a split run, a collective call: the state is gathered on the first process, which
+    // writes it (the others return the path it is written to).
+    let save = |w: &mut Writer<'_>, sim: &mut Simulation, progress: &mut RunnerState| -> Result<PathBuf, OutputError> {
+        let Some(state) = sim.gathered_state() else { return Ok(out_dir.join(checkpoint::FILE_NAME)) };
+        w.flush(&diag_path)?;
         progress.diagnostics_bytes = std::fs::metadata(&diag_path).map_err(io_err(&diag_path))?.len();
         progress.wall_seconds = prior_wall + started.elapsed().as_secs_f64();
         progress.frames = std::mem::take(&mut w.frames);
         progress.series = std::mem::take(&mut w.series);
-        let written = checkpoint::write(out_dir, scene, scene_file, &sim.state(), progress);
+        let written = checkpoint::write(out_dir, scene, scene_file, &state, progress);
         w.frames = std::mem::take(&mut progress.frames);
         w.series = std::mem::take(&mut progress.series);
         written.map_err(|e| match e {
@@ -412,7 +510,7 @@ fn run_in_pool(
                 progress.dt_min = progress.dt_min.min(report.dt);
                 let leaving = report.stats.n_leaving;
                 progress.particle_steps += sim.particles.len() as f64;
-                if !warned_of_loss && leaving > 0 {
+                if writes && !warned_of_loss && leaving > 0 {
                     warned_of_loss = true;
                     // Shown under --quiet too (a hidden bar drops its own lines).
                     bar.suspend(|| eprintln!(
@@ -431,43 +529,51 @@ fn run_in_pool(
         if let Some((b, ..)) = bed
             && (sim.time / b.interval + 1e-9).floor() > (time_before / b.interval + 1e-9).floor()
         {
-            sample_bed(&sim)?;
+            sample_bed(&mut sim)?;
         }
         if sim.time >= progress.next_row - 1e-12 {
-            w.row(&sim)?;
+            w.row(&mut sim)?;
             progress.next_row = sim.time + diag_interval;
         }
         if sim.time >= progress.next_frame - 1e-12 {
             let k = w.frames.len();
-            w.frame(&sim, format!("frame_{k:05}.vtu"))?;
+            w.frame(&mut sim, format!("frame_{k:05}.vtu"))?;
             progress.next_frame += frame_interval;
         }
         if let Some(&t) = profile_times.get(progress.profiles_written)
             && sim.time >= t - 1e-12
         {
-            let profile = SurfaceProfiles::of(&sim, scene.domain.min.0, scene.domain.max.0, profile_bin);
-            profile.write(out_dir, &scene.name, sim.pressure_method())?;
-            profiles.push(profile);
+            let (x_min, x_max) = (scene.domain.min.0, scene.domain.max.0);
+            if let Some(profile) = on_whole(&mut sim, |whole| SurfaceProfiles::of(whole, x_min, x_max, profile_bin)) {
+                profile.write(out_dir, &scene.name, sim.pressure_method())?;
+                profiles.push(profile);
+            }
             progress.profiles_written += 1;
         }
         if sim.step.is_multiple_of(20) {
             bar.set_position(((sim.time / end_time) * 1000.0) as u64);
             bar.set_message(format!("t = {:.4} s  dt = {:.2e} s", sim.time, sim.last_report().dt));
         }
-        if options.interrupt.as_ref().is_some_and(|flag| flag.load(Ordering::Relaxed)) {
+        // A split run stops when any process is asked to, and saves when the first one's
+        // clock says so: every process then makes the same collective calls.
+        let asked = options.interrupt.as_ref().is_some_and(|flag| flag.load(Ordering::Relaxed));
+        let due = writes && options.checkpoints && last_checkpoint.elapsed() >= checkpoint_interval;
+        let (asked, due) = sim.agree_any([asked, due]);
+        if asked {
             interrupted = true;
             break;
         }
-        if options.checkpoints && last_checkpoint.elapsed() >= checkpoint_interval {
-            save(&mut w, &sim, &mut progress)?;
+        if due {
+            save(&mut w, &mut sim, &mut progress)?;
             last_checkpoint = Instant::now();
         }
     }
     let status = if let Some(d) = &diagnosis {
         let path = out_dir.join("last_good.vtu");
         let o = &scene.output;
-        vtk::write_vtu(&path, &sim.particles, &o.fields, sim.reference().n0, o.boundary_particles)
-            .map_err(io_err(&path))?;
+        if let Some(all) = sim.gather_particles() {
+            vtk::write_vtu(&path, &all, &o.fields, sim.reference().n0, o.boundary_particles).map_err(io_err(&path))?;
+        }
         bar.abandon_with_message(format!("diverged: {d}"));
         RunStatus::Diverged
     } else if interrupted {
@@ -475,25 +581,38 @@ fn run_in_pool(
         RunStatus::Interrupted
     } else {
         if w.series.time.last() != Some(&sim.time) {
-            w.row(&sim)?;
+            w.row(&mut sim)?;
         }
-        if w.frames.last().map(|f| f.0) != Some(sim.time) {
+        if w.write_frames && w.frames.last().map(|f| f.0) != Some(sim.time) {
             let k = w.frames.len();
-            w.frame(&sim, format!("frame_{k:05}.vtu"))?;
+            w.frame(&mut sim, format!("frame_{k:05}.vtu"))?;
         }
         bar.finish_and_clear();
         RunStatus::Done
     };
     let checkpoint =
-        if options.checkpoints { Some(save(&mut w, &sim, &mut progress)?.display().to_string()) } else { None };
-    w.diagnostics.flush().map_err(io_err(&diag_path))?;
+        if options.checkpoints { Some(save(&mut w, &mut sim, &mut progress)?.display().to_string()) } else { None };
+    w.flush(&diag_path)?;
+    let per_process = sim.particles_per_process();
+    let Some(particles_per_process) = per_process else {
+        // Not the writing process of a split run: its part is done.
+        return Ok(RunOutcome {
+            summary: RunSummary::of_follower((scene, scene_file), &sim, derived, (status, diagnosis), started_at_time),
+            series: w.series,
+            simulation: sim,
+            profiles,
+            bed: Vec::new(),
+        });
+    };
     let wall_seconds = prior_wall + started.elapsed().as_secs_f64();
     let summary = RunSummary {
         scene: scene.name.clone(),
         scene_file: scene_file.display().to_string(),
         pressure_method: sim.pressure_method(),
-        n_particles: sim.particles.len(),
-        n_fluid: sim.particles.count(silt_particles::Kind::Fluid),
+        n_particles: particles_per_process.iter().sum(),
+        n_fluid: sim.last_report().stats.n_fluid,
+        n_processes: particles_per_process.len(),
+        particles_per_process,
         // With those past an open side after the last step (removed at the next one's start).
         fluid_lost: sim.fluid_lost() + sim.last_report().stats.n_leaving as u64,
         n_steps: sim.step,

@@ -5,7 +5,7 @@
 use super::{MIN_ROWS, Simulation};
 use crate::config::{Params, Phase, SetupError, ShiftingSettings};
 use crate::friction::{FrictionPressure, FrictionScratch, friction_pressure};
-use crate::health::{Divergence, DivergenceReason, StepStats};
+use crate::health::{Divergence, DivergenceReason, Figures, StepStats};
 use crate::pore::{Compaction, PoreSettings, PoreSolver, PoreSystem};
 use crate::viscous::{ImplicitViscosity, ViscousSolver, ViscousSystem};
 use rayon::prelude::*;
@@ -119,6 +119,21 @@ struct ArtificialStage {
 }
 
 impl Modules {
+    /// The longest chain of stages in a step that each read their neighbours' values of an
+    /// earlier stage of the same step (what a split run's halo must be deep enough for, one
+    /// column per stage; see `crate::split`). Always: the walls' mirrored velocity, the
+    /// prediction's viscous term (x*), the number density at x*, the walls' extrapolated
+    /// pressure, the corrected pressure gradient. The flow viscosity adds its strain rate, a
+    /// friction pressure its own pass, the continuity equation the gradient its diffusive
+    /// term reads, shifting its concentration gradient.
+    pub(super) fn neighbour_stages(&self) -> usize {
+        let flow = self.flow_viscosity.as_ref();
+        5 + usize::from(flow.is_some())
+            + usize::from(flow.is_some_and(|f| f.friction.is_some()))
+            + usize::from(self.continuity.is_some())
+            + usize::from(self.shifting.is_some())
+    }
+
     /// Gives `particles` the optional columns the switched-on stages carry (the evolved number
     /// density for the continuity equation, the pore state for the pore-pressure module), and
     /// frees the others.
@@ -249,6 +264,9 @@ impl Simulation {
     /// than half the skin since the last build (otherwise the list of the last x* still holds
     /// every pair inside r_e).
     pub(super) fn prepare(&mut self, t: Real) {
+        if self.split.is_some() {
+            return self.prepare_split(t);
+        }
         let removed = self.apply_events(t);
         let changed = self.open.apply(&mut self.particles, &self.phases, &self.params.reference, self.params.gravity);
         let skin = self.params.neighbour_skin;
@@ -257,6 +275,51 @@ impl Simulation {
         } else if changed || 2.0 * self.moved_since_build() > skin {
             self.build_neighbours();
         }
+    }
+
+    /// Stages 1 and 2 of a split run (see `crate::split`): the same decisions as on one
+    /// process, taken over every process's own particles; on a rebuild the particles are dealt
+    /// out again, otherwise the halo copies take their owners' values.
+    fn prepare_split(&mut self, t: Real) {
+        let removed = self.apply_events(t);
+        self.mark_owned();
+        let volume = self.particle_volume();
+        let lost_here =
+            self.open.remove_lost_owned(&mut self.particles, &self.scratch.owned, self.params.gravity, volume);
+        let moved = self.moved_since_build_owned();
+        let Some(split) = &self.split else { return };
+        let changed = split.any(lost_here);
+        let moved = split.max(moved);
+        let sort = self.params.reorder_interval > 0 && self.step.is_multiple_of(self.params.reorder_interval);
+        let stale = split.stale;
+        if removed || changed || sort || 2.0 * moved > self.params.neighbour_skin {
+            self.repartition(true);
+        } else if stale {
+            // Rebuilt within the last step (at x*): the halo is chosen again by the new list's
+            // columns, so that no particle strays far from where its slab was cut.
+            self.repartition(false);
+        } else if let Some(split) = &mut self.split {
+            split.refresh(&mut self.particles).expect("the processes exchange records of one layout");
+        }
+    }
+
+    /// The largest displacement since the build of this process's own particles (by the
+    /// column of their position; all particles on one process), infinite when the particle set
+    /// has changed.
+    fn moved_since_build_owned(&self) -> Real {
+        let Some(split) = &self.split else { return self.moved_since_build() };
+        let (now, then) = (&self.particles.position, &self.scratch.built_at);
+        if now.len() != then.len() || self.list.n_particles() != now.len() {
+            return Real::INFINITY;
+        }
+        let (list, search) = (&self.list, &self.search);
+        let own = split.own_columns();
+        now.par_iter()
+            .zip(then.par_iter())
+            .with_min_len(MIN_ROWS)
+            .filter(|(a, _)| own.contains(&search.column_of(**a)))
+            .map(|(a, b)| list.separation(*b, *a).norm())
+            .reduce(|| 0.0, Real::max)
     }
 
     /// Wall and dummy particles take their body's velocity at time t; open-boundary buffers keep
@@ -348,7 +411,10 @@ impl Simulation {
         };
         // The dilatancy friction tan ψ of the step (none without the pore module).
         let dilatancy = stage.pore.as_ref().map(|pore| (pore.settings.sediment_phase, &pore.dilatancy_friction));
-        self.max_kinematic_viscosity = p
+        // A split run's limit is the largest over the processes' own particles (the halo's
+        // outer copies are not exact).
+        let owned = self.split.as_ref().map(|_| self.scratch.owned.as_slice());
+        let largest = p
             .viscosity
             .par_iter_mut()
             .enumerate()
@@ -360,6 +426,7 @@ impl Simulation {
                 if *kind != Kind::Fluid {
                     return 0.0;
                 }
+                let own = owned.is_none_or(|o| o[i]);
                 let norm = e.norm();
                 let eddy = turbulence.map_or(0.0, |t| rho * t.eddy_viscosity(norm, l0));
                 let material = &phases[phase.0 as usize].material;
@@ -369,9 +436,13 @@ impl Simulation {
                     }
                     _ => material.effective_viscosity(norm, *pressure),
                 } + eddy;
-                *mu / rho
+                if own { *mu / rho } else { 0.0 }
             })
             .reduce(|| 0.0, Real::max);
+        self.max_kinematic_viscosity = match &self.split {
+            Some(split) => split.max(largest),
+            None => largest,
+        };
         self.modules.flow_viscosity = Some(stage);
     }
 
@@ -514,9 +585,16 @@ impl Simulation {
     /// Stage 4: the list from x^k still holds every pair closer than r_e at x* unless two
     /// particles closed in by more than the skin; rebuilt at x* then. Returns whether it was.
     pub(super) fn restencil(&mut self) -> bool {
-        let rebuilt = 2.0 * self.moved_since_build() > self.params.neighbour_skin;
+        let moved = match &self.split {
+            Some(split) => split.max(self.moved_since_build_owned()),
+            None => self.moved_since_build(),
+        };
+        let rebuilt = 2.0 * moved > self.params.neighbour_skin;
         if rebuilt {
             self.build_neighbours();
+            if let Some(split) = &mut self.split {
+                split.stale = true;
+            }
         }
         rebuilt
     }
@@ -683,13 +761,27 @@ impl Simulation {
         if self.params.periodic_x {
             self.periodic_work += gravity.x * stats.momentum.x * dt;
         }
-        let released = self.initial_mechanical_energy - stats.potential_energy + self.periodic_work + self.open.work();
-        stats.check(&self.particles, &self.params.health, released, self.energy_floor, self.step - 1, t)?;
+        // A split run's counts of the fluid lost so far, over every process (whole numbers and,
+        // for the energy check only, the work they took, added in rank order).
+        let (lost_before, open_work) = match &mut self.split {
+            Some(split) => {
+                let mut all = Vec::new();
+                split.processes().gather_all(&[self.open.lost() as Real, self.open.work()], &mut all);
+                let lost = all.iter().step_by(2).map(|&n| n as u64).sum();
+                let work = all.iter().skip(1).step_by(2).sum();
+                self.split_lost = (lost, work);
+                (lost, work)
+            }
+            None => (self.open.lost(), self.open.work()),
+        };
+        let released = self.initial_mechanical_energy - stats.potential_energy + self.periodic_work + open_work;
+        let health = stats.check(&self.particles, &self.params.health, released, self.energy_floor, self.step - 1, t);
+        self.agree(health)?;
         // Fluid past an open side is removed at the start of the next step: count it now.
         let sides = self.open.sides();
-        let lost = self.open.lost() + stats.n_leaving as u64;
+        let lost = lost_before + stats.n_leaving as u64;
         // Of all the fluid the run has had: what is left plus what was removed before.
-        let share = lost as Real / (stats.n_fluid as Real + self.open.lost() as Real).max(1.0);
+        let share = lost as Real / (stats.n_fluid as Real + lost_before as Real).max(1.0);
         if lost > 0 && share > self.params.health.max_lost_fraction {
             return Err(Divergence {
                 step: self.step - 1,
@@ -827,18 +919,35 @@ impl Simulation {
         self.modules.continuity = Some(stage);
     }
 
+    /// The step's figures, column by column of the last build (on a split run, this process's
+    /// columns, summed over every process in column order: one process's bits).
     pub(super) fn gather_stats_with(&mut self, gravity: Vec2) -> StepStats {
-        let volume = self.particle_volume();
         // Along a periodic x, gravity's work is accumulated instead (`periodic_work`).
         let gravity = if self.params.periodic_x { Vec2::new(0.0, gravity.y) } else { gravity };
-        StepStats::gather(
-            &self.particles,
-            volume,
-            self.params.reference.n0,
+        let figures = Figures {
+            particle_volume: self.particle_volume(),
+            n0: self.params.reference.n0,
             gravity,
-            self.open.bounds(),
-            &mut self.scratch.partials,
-        )
+            bounds: self.open.bounds(),
+        };
+        let order = self.search.cell_columns();
+        let columns = match &self.split {
+            Some(split) => split.own_columns(),
+            None => 0..order.n_columns(),
+        };
+        StepStats::gather_columns(&self.particles, figures, order, columns, &mut self.scratch.partials);
+        let local = StepStats::total(&self.scratch.partials);
+        let Some(split) = &mut self.split else { return local };
+        let (partials, totals) = (&mut self.scratch.column_partials, &mut self.scratch.column_totals);
+        partials.clear();
+        for p in &self.scratch.partials {
+            p.push_sums(partials);
+        }
+        totals.resize(StepStats::SUMMED, 0.0);
+        split.column_sums(partials, StepStats::SUMMED, totals);
+        let largest_speed = split.max(local.max_speed);
+        let largest_ratio = split.max(local.max_density_ratio);
+        local.with_totals(totals, largest_speed, largest_ratio)
     }
 
     /// Removes gates whose time has come. Returns true if particles were removed.

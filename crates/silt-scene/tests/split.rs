@@ -1,0 +1,100 @@
+//! A run split into slabs over several processes (here threads standing in for MPI ranks:
+//! `silt_parallel::Threads`) gives the same bits as the whole domain on one process: every
+//! particle's state, the time step and the energies at every step. See `silt_coupling::Split`.
+
+use silt_parallel::Threads;
+use silt_particles::Particles;
+use silt_pressure::Method;
+use silt_scene::{Scene, load};
+use std::path::Path;
+
+fn scene(case: &str, spacing: f64) -> Scene {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../cases").join(case);
+    load(&path).unwrap().with_pressure_method(Method::Wc).unwrap().with_particle_spacing(spacing)
+}
+
+/// Every column of every particle, by id.
+fn rows(p: &Particles) -> Vec<[u64; 8]> {
+    let mut rows: Vec<[u64; 8]> = (0..p.len())
+        .map(|i| {
+            [
+                p.id[i].0,
+                p.position[i].x.to_bits(),
+                p.position[i].y.to_bits(),
+                p.velocity[i].x.to_bits(),
+                p.velocity[i].y.to_bits(),
+                p.pressure[i].to_bits(),
+                p.number_density[i].to_bits(),
+                p.viscosity[i].to_bits(),
+            ]
+        })
+        .collect();
+    rows.sort_unstable();
+    rows
+}
+
+/// What a run gives: the particles at the end, and per step the time step, the kinetic and
+/// potential energies, the largest speed and the free-surface count (bits).
+type Outcome = (Vec<[u64; 8]>, Vec<[u64; 5]>);
+
+fn figures(report: &silt_coupling::StepReport) -> [u64; 5] {
+    let s = &report.stats;
+    let free_surface = report.pressure.n_free_surface as u64;
+    [report.dt.to_bits(), s.kinetic_energy.to_bits(), s.potential_energy.to_bits(), s.max_speed.to_bits(), free_surface]
+}
+
+fn one_process(scene: &Scene, steps: usize) -> Outcome {
+    let mut sim = scene.build().unwrap().simulation;
+    let per_step = (0..steps).map(|_| figures(sim.step().unwrap())).collect();
+    (rows(&sim.particles), per_step)
+}
+
+/// The split run's outcome, and each process's particle count at the start and at the end.
+fn split(scene: &Scene, steps: usize, ranks: usize) -> (Outcome, [Vec<usize>; 2]) {
+    let world = Threads::world(ranks);
+    let outcomes: Vec<Option<(Outcome, [Vec<usize>; 2])>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = world
+            .into_iter()
+            .map(|rank| {
+                scope.spawn(move || {
+                    let mut sim = scene.build().unwrap().simulation.split_over(Box::new(rank)).unwrap();
+                    let counts_at_start = sim.particles_per_process();
+                    let per_step: Vec<[u64; 5]> = (0..steps).map(|_| figures(sim.step().unwrap())).collect();
+                    let counts_at_end = sim.particles_per_process();
+                    let all = sim.gather_particles()?;
+                    Some(((rows(&all), per_step), [counts_at_start?, counts_at_end?]))
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert!(outcomes[1..].iter().all(Option::is_none), "only the first rank gathers");
+    outcomes.into_iter().next().flatten().unwrap()
+}
+
+fn compare(case: &str, spacing: f64, steps: usize, ranks: &[usize]) {
+    let scene = scene(case, spacing);
+    let (one_rows, one_steps) = one_process(&scene, steps);
+    for &r in ranks {
+        let ((rows, per_step), [at_start, at_end]) = split(&scene, steps, r);
+        // Particles crossed between slabs (or the slabs moved): the exchange was exercised.
+        assert_eq!(at_start.iter().sum::<usize>(), one_rows.len());
+        assert_ne!(at_start, at_end, "{case} on {r} ranks: no particle changed process");
+        assert_eq!(rows.len(), one_rows.len(), "{case} on {r} ranks: particle count");
+        let differing = rows.iter().zip(&one_rows).filter(|(a, b)| a != b).count();
+        let first_step = per_step.iter().zip(&one_steps).position(|(a, b)| a != b);
+        assert!(
+            differing == 0 && first_step.is_none(),
+            "{case} on {r} ranks: {differing} of {} particles differ; figures first differ at step {first_step:?}",
+            rows.len()
+        );
+    }
+}
+
+/// The WC dam break, long enough that the front crosses columns and slabs (particles migrate)
+/// and the list is rebuilt and the store reordered many times: the same bits on 2, 3 and 4
+/// ranks as on one.
+#[test]
+fn the_dam_break_split_over_ranks_is_bit_identical() {
+    compare("dam_break.ron", 0.04, 1500, &[2, 3, 4]);
+}

@@ -113,7 +113,7 @@ fn load(
 #[cfg(feature = "mpi")]
 fn processes() -> Result<Option<Box<dyn silt_parallel::Processes + Send>>, ExitCode> {
     use silt_parallel::Processes as _;
-    match silt_parallel::mpi_world::World::initialize() {
+    match silt_mpi::World::initialize() {
         Some(world) if world.size() > 1 => Ok(Some(Box::new(world))),
         _ => Ok(None),
     }

@@ -10,12 +10,10 @@
 //!
 //! [`Processes`] is what the reductions need of the transport: [`OneProcess`] for a run on one
 //! process, [`Threads`] for several processes as threads of one (the tests of a split run), and
-//! with the cargo feature `mpi`, `mpi_world::World` over MPI.
+//! `silt_mpi::World` over MPI (crate `silt-mpi`, with its cargo feature `mpi`).
 
 #![warn(missing_docs)]
 
-#[cfg(feature = "mpi")]
-pub mod mpi_world;
 mod threads;
 
 pub use threads::Threads;

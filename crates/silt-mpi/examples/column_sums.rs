@@ -2,12 +2,12 @@
 //! gives the same bits as on one process, and that every rank agrees on the slabs:
 //!
 //! ```sh
-//! cargo build --release -p silt-parallel --features mpi --example column_sums
+//! cargo build --release -p silt-mpi --features mpi --example column_sums
 //! mpirun -n 4 target/release/examples/column_sums
 //! ```
 //! Exits with status 1 (and says which rank) on a mismatch.
 
-use silt_parallel::mpi_world::World;
+use silt_mpi::World;
 use silt_parallel::{Processes, column_sum};
 use silt_particles::Slabs;
 

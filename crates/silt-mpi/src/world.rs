@@ -1,10 +1,10 @@
-//! [`Processes`] over MPI (cargo feature `mpi`): rsmpi's world communicator.
+//! [`Processes`] over MPI: rsmpi's world communicator.
 
-use crate::Processes;
-use mpi::collective::SystemOperation;
-use mpi::datatype::{Partition, PartitionMut};
-use mpi::topology::SimpleCommunicator;
-use mpi::traits::*;
+use rsmpi::collective::SystemOperation;
+use rsmpi::datatype::{Partition, PartitionMut};
+use rsmpi::topology::SimpleCommunicator;
+use rsmpi::traits::*;
+use silt_parallel::Processes;
 use std::cell::RefCell;
 
 /// The MPI world of this run. MPI is initialised by [`World::initialize`] and finalised when the
@@ -12,11 +12,11 @@ use std::cell::RefCell;
 pub struct World {
     world: SimpleCommunicator,
     /// Per-rank counts and displacements of a gather, reused (no allocation per reduction).
-    layout: RefCell<(Vec<mpi::Count>, Vec<mpi::Count>)>,
+    layout: RefCell<(Vec<rsmpi::Count>, Vec<rsmpi::Count>)>,
     /// An exchange's send and receive buffers, counts and displacements, reused.
     exchange: RefCell<ExchangeBuffers>,
     // Declared last, dropped last: finalises MPI after the communicator.
-    _universe: mpi::environment::Universe,
+    _universe: rsmpi::environment::Universe,
 }
 
 impl World {
@@ -24,8 +24,8 @@ impl World {
     /// at a time: the run's loop moves to a worker of rayon's pool); `None` if MPI was
     /// initialised already in this process or the library cannot give that level.
     pub fn initialize() -> Option<Self> {
-        let (universe, level) = mpi::initialize_with_threading(mpi::Threading::Serialized)?;
-        if level < mpi::Threading::Serialized {
+        let (universe, level) = rsmpi::initialize_with_threading(rsmpi::Threading::Serialized)?;
+        if level < rsmpi::Threading::Serialized {
             return None;
         }
         let world = universe.world();
@@ -48,15 +48,15 @@ unsafe impl Send for World {}
 #[derive(Default)]
 struct ExchangeBuffers {
     send: Vec<u8>,
-    send_counts: Vec<mpi::Count>,
-    send_displacements: Vec<mpi::Count>,
+    send_counts: Vec<rsmpi::Count>,
+    send_displacements: Vec<rsmpi::Count>,
     receive: Vec<u8>,
-    receive_counts: Vec<mpi::Count>,
-    receive_displacements: Vec<mpi::Count>,
+    receive_counts: Vec<rsmpi::Count>,
+    receive_displacements: Vec<rsmpi::Count>,
 }
 
 /// Running starts of consecutive blocks of the given lengths.
-fn displacements(counts: &[mpi::Count], into: &mut Vec<mpi::Count>) -> mpi::Count {
+fn displacements(counts: &[rsmpi::Count], into: &mut Vec<rsmpi::Count>) -> rsmpi::Count {
     into.clear();
     let mut start = 0;
     for &count in counts {
@@ -79,7 +79,7 @@ impl Processes for World {
         let mut layout = self.layout.borrow_mut();
         let (counts, displacements) = &mut *layout;
         counts.resize(self.size(), 0);
-        self.world.all_gather_into(&(local.len() as mpi::Count), &mut counts[..]);
+        self.world.all_gather_into(&(local.len() as rsmpi::Count), &mut counts[..]);
         let start = self::displacements(counts, displacements);
         all.clear();
         all.resize(start as usize, 0.0);
@@ -101,7 +101,7 @@ impl Processes for World {
         b.send_counts.clear();
         for part in outgoing {
             b.send.extend_from_slice(part);
-            b.send_counts.push(part.len() as mpi::Count);
+            b.send_counts.push(part.len() as rsmpi::Count);
         }
         displacements(&b.send_counts, &mut b.send_displacements);
         b.receive_counts.resize(size, 0);

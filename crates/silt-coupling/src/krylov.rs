@@ -8,6 +8,7 @@
 //! neighbour grid in its canonical order (`CellOrder`: by cell, then by id), and the columns in
 //! order, so that the iterates depend neither on the thread count nor on the store's order.
 
+use crate::split::Split;
 use rayon::prelude::*;
 use silt_math::{Real, Vec2};
 use silt_particles::CellOrder;
@@ -29,6 +30,8 @@ pub(crate) trait Unknown: Copy + Default + Send + Sync {
     fn minus(self, other: Self) -> Self;
     /// `self + a ⊙ other` with one factor per component.
     fn plus_scaled(self, a: [Real; 2], other: Self) -> Self;
+    /// The value of components `c` (the first `N` used).
+    fn from_components(c: [Real; 2]) -> Self;
 }
 
 impl Unknown for Real {
@@ -53,6 +56,10 @@ impl Unknown for Real {
     fn plus_scaled(self, a: [Real; 2], other: Self) -> Self {
         self + a[0] * other
     }
+    #[inline]
+    fn from_components(c: [Real; 2]) -> Self {
+        c[0]
+    }
 }
 
 impl Unknown for Vec2 {
@@ -76,6 +83,10 @@ impl Unknown for Vec2 {
     #[inline]
     fn plus_scaled(self, a: [Real; 2], other: Self) -> Self {
         Vec2::new(self.x + a[0] * other.x, self.y + a[1] * other.y)
+    }
+    #[inline]
+    fn from_components(c: [Real; 2]) -> Self {
+        Vec2::new(c[0], c[1])
     }
 }
 
@@ -143,54 +154,60 @@ impl<T: Unknown> BlockedCg<T> {
     /// Solves the assembled system for `x` (in: the first guess) to a relative residual
     /// `‖r‖ ≤ tolerance ‖b‖` in every component, its sums taken in `order`; returns the
     /// iterations (reaching `max_iterations` is not an error: `x` is the last iterate).
-    pub(crate) fn solve(&mut self, order: CellOrder<'_>, x: &mut [T], tolerance: Real, max_iterations: usize) -> usize {
+    ///
+    /// On a split run (`split`), the sums are over this process's columns, added over every
+    /// process in column order, and the halo copies' entries of every vector a product reads
+    /// (the first guess, each direction) are first overwritten by their owners': each process
+    /// then takes the same iterates, to the bit, as one process would on its slab (the halo's
+    /// own rows, which lack neighbours, are never read before the owners' values replace them).
+    pub(crate) fn solve(
+        &mut self,
+        order: CellOrder<'_>,
+        x: &mut [T],
+        tolerance: Real,
+        max_iterations: usize,
+        mut split: Option<&mut Split>,
+    ) -> usize {
         let n = x.len();
         debug_assert_eq!(order.len(), n, "the sums' order covers every row");
+        let columns = split.as_ref().map_or(0..order.n_columns(), |s| s.own_columns());
         let blocks = &self.blocks;
         let apply = |x: &[T], out: &mut [T], diag: &[Real]| multiply(blocks, diag, x, out);
-        // Column-by-column sums of a·b and c·d per component, in the canonical order.
         let partial = &mut self.partial;
-        let mut dots = |a: &[T], b: &[T], c: &[T], d: &[T]| -> ([Real; 2], [Real; 2]) {
-            partial.resize(order.n_columns(), [0.0; 4]);
-            partial.par_iter_mut().enumerate().for_each(|(k, out)| {
-                let mut acc = [0.0; 4];
-                for &i in order.column(k) {
-                    let i = i as usize;
-                    for m in 0..T::N {
-                        acc[m] += a[i].get(m) * b[i].get(m);
-                        acc[2 + m] += c[i].get(m) * d[i].get(m);
-                    }
-                }
-                *out = acc;
-            });
-            let t = partial.iter().fold([0.0; 4], |t, p| [t[0] + p[0], t[1] + p[1], t[2] + p[2], t[3] + p[3]]);
-            ([t[0], t[1]], [t[2], t[3]])
+        let mut dots = |a: &[T], b: &[T], c: &[T], d: &[T], split: &mut Option<&mut Split>| {
+            column_dots(order, columns.clone(), partial, split.as_deref_mut(), [a, b, c, d])
         };
         let (diag, rhs) = (&self.diag, &self.rhs);
         let (r, z, p, q) = (&mut self.residual, &mut self.preconditioned, &mut self.direction, &mut self.product);
         for v in [&mut *r, &mut *z, &mut *p, &mut *q] {
             v.resize(n, T::default());
         }
+        if let Some(split) = split.as_deref_mut() {
+            split.refresh_values(x);
+        }
         apply(x, q, diag);
         r.par_iter_mut().zip(rhs.par_iter().zip(q.par_iter())).for_each(|(r, (b, q))| *r = b.minus(*q));
         z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r.divided(*d));
         p.copy_from_slice(z);
-        let (norms, mut rz) = dots(rhs, rhs, r, z);
+        let (norms, mut rz) = dots(rhs, rhs, r, z, &mut split);
         let target = norms.map(|b| tolerance * tolerance * b.max(Real::MIN_POSITIVE));
         let converged = |rr: [Real; 2]| (0..T::N).all(|m| rr[m] <= target[m]);
-        if converged(dots(r, r, r, r).0) {
+        if converged(dots(r, r, r, r, &mut split).0) {
             return 0;
         }
         let mut iterations = 0;
         while iterations < max_iterations {
             iterations += 1;
+            if let Some(split) = split.as_deref_mut() {
+                split.refresh_values(p);
+            }
             apply(p, q, diag);
-            let (pq, _) = dots(p, q, p, q);
+            let (pq, _) = dots(p, q, p, q, &mut split);
             let alpha = [0, 1].map(|m| if pq[m] > 0.0 { rz[m] / pq[m] } else { 0.0 });
             x.par_iter_mut().zip(p.par_iter()).for_each(|(x, p)| *x = x.plus_scaled(alpha, *p));
             r.par_iter_mut().zip(q.par_iter()).for_each(|(r, q)| *r = r.plus_scaled(alpha.map(|a| -a), *q));
             z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r.divided(*d));
-            let (rr, rz_new) = dots(r, r, r, z);
+            let (rr, rz_new) = dots(r, r, r, z, &mut split);
             if converged(rr) {
                 break;
             }
@@ -200,6 +217,39 @@ impl<T: Unknown> BlockedCg<T> {
         }
         iterations
     }
+}
+
+/// Column-by-column sums of `v[0]·v[1]` and `v[2]·v[3]` per component, each column's particles in
+/// the canonical order and the columns in order: over `columns` (all of `order`'s on one
+/// process), added over every process in column order on a split run.
+fn column_dots<T: Unknown>(
+    order: CellOrder<'_>,
+    columns: std::ops::Range<usize>,
+    partial: &mut Vec<[Real; 4]>,
+    split: Option<&mut Split>,
+    [a, b, c, d]: [&[T]; 4],
+) -> ([Real; 2], [Real; 2]) {
+    partial.resize(columns.len(), [0.0; 4]);
+    partial.par_iter_mut().zip(columns).for_each(|(out, k)| {
+        let mut acc = [0.0; 4];
+        for &i in order.column(k) {
+            let i = i as usize;
+            for m in 0..T::N {
+                acc[m] += a[i].get(m) * b[i].get(m);
+                acc[2 + m] += c[i].get(m) * d[i].get(m);
+            }
+        }
+        *out = acc;
+    });
+    let t = match split {
+        Some(split) => {
+            let mut t = [0.0; 4];
+            split.column_sums(partial.as_flattened(), 4, &mut t);
+            t
+        }
+        None => partial.iter().fold([0.0; 4], |t, p| [t[0] + p[0], t[1] + p[1], t[2] + p[2], t[3] + p[3]]),
+    };
+    ([t[0], t[1]], [t[2], t[3]])
 }
 
 /// `out = (D − C) x` over the cached blocks.

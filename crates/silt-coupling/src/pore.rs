@@ -290,7 +290,9 @@ impl PoreSolver {
                 let (dilation, slope) = compaction.dilation(i, current[i]);
                 (drainage[i] + slope, storage * start[i] - dilation + slope * current[i])
             });
-            report.linear += self.system.solve(system.order, pore_pressure, tolerance, max_iterations);
+            // One process only (a split run refuses the pore module: its line search's sums too
+            // would need the processes).
+            report.linear += self.system.solve(system.order, pore_pressure, tolerance, max_iterations, None);
             // The Newton direction d = p_N − p^m, then the step t d that minimises, along d, the
             // convex functional whose gradient is the equation F(p) = A p − (α/Δt) p^k + D(p)
             // (A: storage and drainage): g(t) = dᵀ F(p^m + t d) rises with t from g(0) < 0, so

@@ -28,10 +28,15 @@
 //! column by column in the list's canonical order). Either way each particle counts on exactly
 //! one process, with its exact value.
 //!
-//! What a split run cannot do yet is refused at setup ([`unsupported`]): global solves (the PPE,
-//! the implicit viscous and pore solves, whose iterates would need a refresh at every product),
+//! **Implicit solves.** The implicit viscous solve's conjugate gradient refreshes the halo of
+//! every vector its product reads (the first guess, each direction) and sums its dot products
+//! over the processes' columns in column order (`krylov::BlockedCg::solve`).
+//!
+//! What a split run cannot do yet is refused at setup ([`unsupported`]): the PPE and the
+//! pore-pressure solve (global solves whose sweeps and line searches would need the same),
 //! open boundaries (particles created or counted at sections), and a periodic x.
 
+use crate::krylov::Unknown;
 use silt_math::{Real, Vec2};
 use silt_parallel::Processes;
 use silt_particles::{CellOrder, NeighbourSearch, Particles, RecordError, Slabs};
@@ -66,15 +71,12 @@ pub struct Split {
 /// Why a scene cannot run split over several processes, if it cannot.
 pub(crate) fn unsupported(
     pressure_method: silt_pressure::Method,
-    implicit_viscosity: bool,
     pore_pressure: bool,
     open_boundaries: bool,
     periodic_x: bool,
 ) -> Option<&'static str> {
     if pressure_method != silt_pressure::Method::Wc {
         Some("the semi-implicit pressure (a global solve): use the weakly compressible pressure, or run on one process")
-    } else if implicit_viscosity {
-        Some("the implicit viscous solve (a global solve): use `viscous_solver: Explicit`, or run on one process")
     } else if pore_pressure {
         Some("the pore-pressure module (a global solve): run on one process")
     } else if open_boundaries {
@@ -304,6 +306,30 @@ impl Split {
             particles.overwrite_records(list, records)?;
         }
         Ok(())
+    }
+
+    /// Overwrites every halo copy's entry of `values` (one per local particle) with its owner's:
+    /// what an implicit solve's product reads of its neighbours.
+    pub(crate) fn refresh_values<T: Unknown>(&mut self, values: &mut [T]) {
+        for (out, list) in self.outgoing.iter_mut().zip(&self.send) {
+            out.clear();
+            for &i in list {
+                for m in 0..T::N {
+                    out.extend_from_slice(&values[i as usize].get(m).to_le_bytes());
+                }
+            }
+        }
+        self.processes.exchange(&self.outgoing, &mut self.incoming);
+        for (bytes, list) in self.incoming.iter().zip(&self.receive) {
+            assert_eq!(bytes.len(), list.len() * 8 * T::N, "halo lists out of step between processes");
+            for (&i, entry) in list.iter().zip(bytes.chunks_exact(8 * T::N)) {
+                let mut c = [0.0; 2];
+                for (m, v) in c.iter_mut().take(T::N).enumerate() {
+                    *v = Real::from_le_bytes(entry[8 * m..8 * m + 8].try_into().expect("8 bytes"));
+                }
+                values[i as usize] = T::from_components(c);
+            }
+        }
     }
 
     /// Every process's particles of its slab (by the column of their position) gathered on

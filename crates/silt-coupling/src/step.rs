@@ -357,7 +357,6 @@ impl Simulation {
     pub fn split_over(mut self, processes: Box<dyn Processes + Send>) -> Result<Self, SetupError> {
         if let Some(what) = split::unsupported(
             self.pressure_method(),
-            self.params.viscous_solver != ViscousSolver::Explicit,
             self.params.pore_pressure.is_some(),
             self.open.len() > 0,
             self.params.periodic_x,

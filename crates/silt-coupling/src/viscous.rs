@@ -7,6 +7,7 @@
 //! term is unconditionally stable and the cap costs only solver iterations.
 
 use crate::krylov::BlockedCg;
+use crate::split::Split;
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
 use silt_operators::{Stencil, Weight};
@@ -61,6 +62,7 @@ impl ImplicitViscosity {
         velocity: &mut [Vec2],
         tolerance: Real,
         max_iterations: usize,
+        split: Option<&mut Split>,
     ) -> usize {
         let n = velocity.len();
         let s = &system.stencil;
@@ -90,7 +92,7 @@ impl ImplicitViscosity {
             });
             (rho[i] + sum, u_hat[i] * rho[i] + walls)
         });
-        self.system.solve(system.order, velocity, tolerance, max_iterations)
+        self.system.solve(system.order, velocity, tolerance, max_iterations, split)
     }
 }
 
@@ -143,7 +145,7 @@ mod tests {
         };
         let mut u = u_hat.clone();
         let mut solver = ImplicitViscosity::default();
-        let iterations = solver.solve(&system, &mut u, 1e-12, 2000);
+        let iterations = solver.solve(&system, &mut u, 1e-12, 2000, None);
         assert!(iterations > 1 && iterations < 2000, "{iterations} iterations");
         // ρ u* − Δt ∇·(μ∇u*) = ρ û with the explicit operator (walls at their mirrored 0).
         let mut lap = vec![Vec2::zeros(); positions.len()];

@@ -136,20 +136,16 @@ impl WeaklyCompressible {
         }
     }
 
-    /// `ρ̄` of every particle into `self.smoothed_density`; false (nothing computed) when all
-    /// fluid and wall particles share one rest density.
+    /// `ρ̄` of every particle into `self.smoothed_density`; false (nothing computed) when the
+    /// scene's phases share one rest density (`PressureInput::uniform_density`). The decision is
+    /// the scene's, not the particles': a store that holds one phase only (a slab of a split
+    /// run) smooths as the whole domain does.
     fn smooth_density(&mut self, input: &PressureInput<'_>) -> bool {
-        // Without the modules there is one density (the coupling refuses others): no scan.
+        // Without the modules there is one density (the coupling refuses others).
         if !cfg!(feature = "modules") || input.uniform_density.is_some() {
             return false;
         }
         let movable = |k: Kind| k != Kind::Dummy;
-        let mut densities =
-            input.kind.iter().zip(input.rest_density).filter(|(k, _)| movable(**k)).map(|(_, rho)| *rho);
-        let Some(first) = densities.next() else { return false };
-        if densities.all(|rho| rho == first) {
-            return false;
-        }
         let s = &input.stencil;
         self.smoothed_density.resize(input.kind.len(), 0.0);
         self.smoothed_density.par_iter_mut().enumerate().with_min_len(1024).for_each(|(i, out)| {

@@ -72,22 +72,28 @@ fn split(scene: &Scene, steps: usize, ranks: usize) -> (Outcome, [Vec<usize>; 2]
     outcomes.into_iter().next().flatten().unwrap()
 }
 
-fn compare(case: &str, spacing: f64, steps: usize, ranks: &[usize]) {
+/// `case` at `spacing` for `steps` steps on each of `ranks` processes against one; with
+/// `migrates`, particles must also have changed process by the end.
+fn compare(case: &str, spacing: f64, steps: usize, ranks: &[usize], migrates: bool) {
     let scene = scene(case, spacing);
     let (one_rows, one_steps) = one_process(&scene, steps);
     for &r in ranks {
         let ((rows, per_step), [at_start, at_end]) = split(&scene, steps, r);
-        // Particles crossed between slabs (or the slabs moved): the exchange was exercised.
-        assert_eq!(at_start.iter().sum::<usize>(), one_rows.len());
-        assert_ne!(at_start, at_end, "{case} on {r} ranks: no particle changed process");
         assert_eq!(rows.len(), one_rows.len(), "{case} on {r} ranks: particle count");
         let differing = rows.iter().zip(&one_rows).filter(|(a, b)| a != b).count();
+
         let first_step = per_step.iter().zip(&one_steps).position(|(a, b)| a != b);
+
         assert!(
             differing == 0 && first_step.is_none(),
             "{case} on {r} ranks: {differing} of {} particles differ; figures first differ at step {first_step:?}",
             rows.len()
         );
+        // Particles crossed between slabs (or the slabs moved): the exchange was exercised.
+        assert_eq!(at_start.iter().sum::<usize>(), one_rows.len());
+        if migrates {
+            assert_ne!(at_start, at_end, "{case} on {r} ranks: no particle changed process");
+        }
     }
 }
 
@@ -96,5 +102,15 @@ fn compare(case: &str, spacing: f64, steps: usize, ranks: &[usize]) {
 /// ranks as on one.
 #[test]
 fn the_dam_break_split_over_ranks_is_bit_identical() {
-    compare("dam_break.ron", 0.04, 1500, &[2, 3, 4]);
+    compare("dam_break.ron", 0.04, 1500, &[2, 3, 4], true);
+}
+
+/// The two-phase submarine landslide under WC: μ(I) sand with the effective friction pressure,
+/// the rest density smoothed where the phases meet, the implicit viscous solve (its conjugate
+/// gradient refreshing the halo at every product and summing over the processes): the same
+/// bits on 2 and 3 ranks as on one. (Its particles barely leave their slabs in 400 steps; the
+/// dam break tests the migration.)
+#[test]
+fn the_landslide_split_over_ranks_is_bit_identical() {
+    compare("submarine_landslide.ron", 0.03, 400, &[2, 3], false);
 }

@@ -554,7 +554,13 @@ impl Simulation {
                 });
                 let mut velocity = std::mem::take(&mut self.particles.velocity);
                 let system = ViscousSystem {
-                    stencil: self.stencil(),
+                    // The fields, not `self.stencil()`: the split is borrowed apart.
+                    stencil: Stencil {
+                        neighbours: &self.list,
+                        positions: &self.particles.position,
+                        weight: self.weight,
+                        reference: self.params.reference,
+                    },
                     viscosity: &self.particles.viscosity,
                     fluid: &self.scratch.fluid,
                     density: &self.particles.density,
@@ -562,7 +568,9 @@ impl Simulation {
                     dt,
                     order: self.search.cell_columns(),
                 };
-                let iterations = stage.solver.solve(&system, &mut velocity, stage.tolerance, stage.max_iterations);
+                let split = self.split.as_mut();
+                let iterations =
+                    stage.solver.solve(&system, &mut velocity, stage.tolerance, stage.max_iterations, split);
                 self.particles.velocity = velocity;
                 self.modules.implicit_viscosity = Some(stage);
                 update_fluid(&mut self.particles, &force, |u, x, _, _, _| *x += *u * dt);

@@ -29,6 +29,6 @@ pub use pore::PoreSettings;
 pub use probes::{Probe, connected_front};
 pub use silt_particles::Particles;
 pub use silt_pressure::PressureGradient;
-pub use split::{HALO_MARGIN, Split};
+pub use split::{HALO_MARGIN, Split, SplitTiming};
 pub use step::{RestoreError, Simulation, SimulationState, StepReport};
 pub use viscous::ViscousSolver;

@@ -41,12 +41,33 @@ use silt_math::{Real, Vec2};
 use silt_parallel::Processes;
 use silt_particles::{CellOrder, NeighbourSearch, Particles, RecordError, Slabs};
 use std::ops::Range;
+use std::time::Instant;
 
 /// Columns of halo beyond the step's chain of neighbour-reading stages: one because a
 /// particle's build column, by which the halos are cut, may be a column from its current one
 /// (it moves up to half the skin between builds), one because a refresh takes a copy from the
 /// process whose slab holds its build column, which may be a column from where it is now.
 pub const HALO_MARGIN: usize = 2;
+
+/// Wall-clock seconds a process of a split run spent in its exchanges so far, by kind (the
+/// communication a split run adds to the step; the halo's redundant work is not in it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct SplitTiming {
+    /// Refreshing the halo copies at a step's start.
+    pub halo_refresh_seconds: f64,
+    /// Repartitions: dealing the particles out again, the counts and the slabs' moves.
+    pub repartition_seconds: f64,
+    /// The implicit solves' halo refreshes before their products.
+    pub solve_refresh_seconds: f64,
+    /// Reductions: maxima and column sums.
+    pub reduction_seconds: f64,
+    /// Gathering the whole domain on the first process for output.
+    pub output_gather_seconds: f64,
+    /// Halo refreshes and repartitions (each a step's start).
+    pub n_refreshes: u64,
+    /// Repartitions.
+    pub n_repartitions: u64,
+}
 
 /// Slabs are moved at a repartition when the largest holds this much more than the mean.
 pub const IMBALANCE_LIMIT: f64 = 1.1;
@@ -66,6 +87,9 @@ pub struct Split {
     counts: Vec<f64>,
     /// The list was rebuilt since the last repartition: the next step starts with one.
     pub(crate) stale: bool,
+    timing: SplitTiming,
+    /// The reductions' share of `timing`, kept apart: they take `&self`.
+    reduction_seconds: std::cell::Cell<f64>,
 }
 
 /// Why a scene cannot run split over several processes, if it cannot.
@@ -117,6 +141,8 @@ impl Split {
             gathered: Vec::new(),
             counts: Vec::new(),
             stale: false,
+            timing: SplitTiming::default(),
+            reduction_seconds: std::cell::Cell::new(0.0),
         };
         let reach = split.reach(split.rank());
         let keep = built_at.iter().map(|x| reach.contains(&search.column_of(*x))).collect();
@@ -138,6 +164,11 @@ impl Split {
     /// in, at each), and [`HALO_MARGIN`].
     pub fn halo_columns(&self) -> usize {
         self.halo_columns
+    }
+
+    /// Seconds spent in exchanges so far.
+    pub fn timing(&self) -> SplitTiming {
+        SplitTiming { reduction_seconds: self.reduction_seconds.get(), ..self.timing }
     }
 
     /// The slabs.
@@ -168,12 +199,15 @@ impl Split {
 
     /// The largest `local` over the processes.
     pub fn max(&self, local: Real) -> Real {
-        self.processes.max(local)
+        let started = Instant::now();
+        let largest = self.processes.max(local);
+        self.reduction_seconds.set(self.reduction_seconds.get() + started.elapsed().as_secs_f64());
+        largest
     }
 
     /// True if `local` is true on any process.
     pub fn any(&self, local: bool) -> bool {
-        self.processes.max(if local { 1.0 } else { 0.0 }) > 0.0
+        self.max(if local { 1.0 } else { 0.0 }) > 0.0
     }
 
     /// The sums over the whole domain of `width` quantities whose per-column partials this
@@ -181,7 +215,9 @@ impl Split {
     /// process's partials gathered in rank order, which is column order, and added column after
     /// column: one process's bits.
     pub fn column_sums(&mut self, partials: &[f64], width: usize, sums: &mut [f64]) {
+        let started = Instant::now();
         self.processes.gather_all(partials, &mut self.gathered);
+        self.reduction_seconds.set(self.reduction_seconds.get() + started.elapsed().as_secs_f64());
         sums.fill(0.0);
         for column in self.gathered.chunks_exact(width) {
             for (s, v) in sums.iter_mut().zip(column) {
@@ -203,6 +239,9 @@ impl Split {
         built_at: Option<&[Vec2]>,
         search: &NeighbourSearch,
     ) -> Result<(Particles, Vec<Vec2>), RecordError> {
+        let started = Instant::now();
+        self.timing.n_repartitions += 1;
+        self.timing.n_refreshes += 1;
         let own = self.own_columns();
         let n_columns = self.slabs.n_columns();
         let size = self.size();
@@ -261,6 +300,7 @@ impl Split {
         if built_at.is_none() {
             local_built_at.clone_from(&local.position);
         }
+        self.timing.repartition_seconds += started.elapsed().as_secs_f64();
         Ok((local, local_built_at))
     }
 
@@ -295,6 +335,8 @@ impl Split {
     /// Overwrites every halo copy with its owner's values (the start of a step without a
     /// repartition).
     pub(crate) fn refresh(&mut self, particles: &mut Particles) -> Result<(), RecordError> {
+        let started = Instant::now();
+        self.timing.n_refreshes += 1;
         for (out, list) in self.outgoing.iter_mut().zip(&self.send) {
             out.clear();
             for &i in list {
@@ -305,12 +347,14 @@ impl Split {
         for (records, list) in self.incoming.iter().zip(&self.receive) {
             particles.overwrite_records(list, records)?;
         }
+        self.timing.halo_refresh_seconds += started.elapsed().as_secs_f64();
         Ok(())
     }
 
     /// Overwrites every halo copy's entry of `values` (one per local particle) with its owner's:
     /// what an implicit solve's product reads of its neighbours.
     pub(crate) fn refresh_values<T: Unknown>(&mut self, values: &mut [T]) {
+        let started = Instant::now();
         for (out, list) in self.outgoing.iter_mut().zip(&self.send) {
             out.clear();
             for &i in list {
@@ -330,6 +374,7 @@ impl Split {
                 values[i as usize] = T::from_components(c);
             }
         }
+        self.timing.solve_refresh_seconds += started.elapsed().as_secs_f64();
     }
 
     /// Every process's particles of its slab (by the column of their position) gathered on
@@ -340,6 +385,7 @@ impl Split {
         built_at: &[Vec2],
         search: &NeighbourSearch,
     ) -> Result<Option<(Particles, Vec<Vec2>)>, RecordError> {
+        let started = Instant::now();
         let own = self.own_columns();
         for out in &mut self.outgoing {
             out.clear();
@@ -355,6 +401,7 @@ impl Split {
         }
         self.processes.exchange(&self.outgoing, &mut self.incoming);
         if self.rank() != 0 {
+            self.timing.output_gather_seconds += started.elapsed().as_secs_f64();
             return Ok(None);
         }
         let mut all = particles.empty_like();
@@ -369,6 +416,7 @@ impl Split {
         order.sort_unstable_by_key(|&i| all.id[i as usize]);
         all.permute(&order);
         let at = order.iter().map(|&i| at[i as usize]).collect();
+        self.timing.output_gather_seconds += started.elapsed().as_secs_f64();
         Ok(Some((all, at)))
     }
 

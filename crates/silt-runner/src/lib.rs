@@ -87,6 +87,9 @@ pub struct RunSummary {
     pub n_processes: usize,
     /// Particles each process held at the end (its slab's; one entry on one process).
     pub particles_per_process: Vec<usize>,
+    /// On a split run, the first process's seconds in its exchanges (halo refreshes,
+    /// repartitions, the solves' refreshes, reductions, output gathers); `None` on one process.
+    pub split_timing: Option<silt_coupling::SplitTiming>,
     /// Fluid particles that left through the open sides of the domain (no wall there) and were
     /// removed.
     pub fluid_lost: u64,
@@ -141,6 +144,7 @@ impl RunSummary {
             n_fluid: sim.last_report().stats.n_fluid,
             n_processes: sim.split().map_or(1, |s| s.size()),
             particles_per_process: Vec::new(),
+            split_timing: sim.split().map(|s| s.timing()),
             fluid_lost: sim.fluid_lost(),
             n_steps: sim.step,
             wall_seconds: 0.0,
@@ -613,6 +617,7 @@ fn run_in_pool(
         n_fluid: sim.last_report().stats.n_fluid,
         n_processes: particles_per_process.len(),
         particles_per_process,
+        split_timing: sim.split().map(|s| s.timing()),
         // With those past an open side after the last step (removed at the next one's start).
         fluid_lost: sim.fluid_lost() + sim.last_report().stats.n_leaving as u64,
         n_steps: sim.step,

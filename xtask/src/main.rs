@@ -11,12 +11,14 @@
 //!   overhead of the physics modules on a Newtonian step (compiled in against compiled out),
 //!   `--peers [--spacing L0] [--method M]` only the dam break beside the DFSPH peers, one thread
 //!   each (see `peers.rs`), `--scaling [--size N] [--threads T]` only the step's cost at 10k,
-//!   100k and 1M fluid particles (see `scaling.rs`).
+//!   100k and 1M fluid particles (see `scaling.rs`), `--split` only a run split over processes
+//!   under `mpirun`, measured and modelled to 64 processes (see `split.rs`).
 //!
 //! The alias in `.cargo/config.toml` builds this in release mode, since validation runs physics.
 
 mod peers;
 mod scaling;
+mod split;
 
 use clap::{Parser, Subcommand};
 use silt_pressure::Method;
@@ -118,6 +120,12 @@ enum Task {
         /// Threads of `--scaling` (default 1: the cost per core).
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// Only a run split over processes: the WC dam break at about 10⁶ fluid particles on 1,
+        /// 2 and 4 processes under `mpirun` (builds `silt` with `--features mpi`; needs Open
+        /// MPI), the exchanges' share of a step, and a model of both to 64 processes, charted
+        /// in target/bench/split/split.{md,png,svg} (about 5 minutes).
+        #[arg(long)]
+        split: bool,
     },
 }
 
@@ -429,6 +437,7 @@ fn main() -> ExitCode {
             peers::run(&workspace_root(), sim_time, spacing, method)
         }
         Task::Bench { scaling: true, size, threads, .. } => scaling::run(&workspace_root(), size, threads),
+        Task::Bench { split: true, .. } => split::run(&workspace_root()),
         Task::Bench { end_to_end: true, sim_time, .. } => end_to_end(sim_time),
         Task::Bench { filter: Some(f), .. } => bench(Some(f)),
         Task::Bench { sim_time, .. } => match bench(None) {

@@ -426,19 +426,22 @@ impl Simulation {
         Some(state)
     }
 
-    /// On a split run, every process's particle count (its slab's, by position), on the first
-    /// process (`None` on the others; a collective call); on one process, the one count.
-    pub fn particles_per_process(&mut self) -> Option<Vec<usize>> {
-        let Some(split) = &mut self.split else { return Some(vec![self.particles.len()]) };
+    /// On a split run, every process's particle count (its slab's, by position) and its halo
+    /// copies, on the first process (`None` on the others; a collective call); on one process,
+    /// the one count and no copies.
+    pub fn particles_per_process(&mut self) -> Option<Vec<(usize, usize)>> {
+        let Some(split) = &mut self.split else { return Some(vec![(self.particles.len(), 0)]) };
         let own = split.own_columns();
         let count = self.particles.position.iter().filter(|x| own.contains(&self.search.column_of(**x))).count();
+        let copies = self.particles.len() - count;
+        let mut bytes = (count as u64).to_le_bytes().to_vec();
+        bytes.extend_from_slice(&(copies as u64).to_le_bytes());
         let mut all = Vec::new();
-        split.gather_bytes(&(count as u64).to_le_bytes(), &mut all);
-        (split.rank() == 0).then(|| {
-            all.iter()
-                .map(|b| b.get(..8).map_or(0, |b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize))
-                .collect()
-        })
+        split.gather_bytes(&bytes, &mut all);
+        let read = |b: &[u8], k: usize| {
+            b.get(8 * k..8 * k + 8).map_or(0, |b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
+        };
+        (split.rank() == 0).then(|| all.iter().map(|b| (read(b, 0), read(b, 1))).collect())
     }
 
     /// Flags true on any process of a split run (a collective call; on one process, the flags

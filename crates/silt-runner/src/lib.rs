@@ -87,6 +87,9 @@ pub struct RunSummary {
     pub n_processes: usize,
     /// Particles each process held at the end (its slab's; one entry on one process).
     pub particles_per_process: Vec<usize>,
+    /// Halo copies each process held at the end, beside its own (all 0 on one process): the
+    /// work a split run does twice.
+    pub halo_copies_per_process: Vec<usize>,
     /// On a split run, the first process's seconds in its exchanges (halo refreshes,
     /// repartitions, the solves' refreshes, reductions, output gathers); `None` on one process.
     pub split_timing: Option<silt_coupling::SplitTiming>,
@@ -144,6 +147,7 @@ impl RunSummary {
             n_fluid: sim.last_report().stats.n_fluid,
             n_processes: sim.split().map_or(1, |s| s.size()),
             particles_per_process: Vec::new(),
+            halo_copies_per_process: Vec::new(),
             split_timing: sim.split().map(|s| s.timing()),
             fluid_lost: sim.fluid_lost(),
             n_steps: sim.step,
@@ -598,7 +602,7 @@ fn run_in_pool(
         if options.checkpoints { Some(save(&mut w, &mut sim, &mut progress)?.display().to_string()) } else { None };
     w.flush(&diag_path)?;
     let per_process = sim.particles_per_process();
-    let Some(particles_per_process) = per_process else {
+    let Some(per_process) = per_process else {
         // Not the writing process of a split run: its part is done.
         return Ok(RunOutcome {
             summary: RunSummary::of_follower((scene, scene_file), &sim, derived, (status, diagnosis), started_at_time),
@@ -613,10 +617,11 @@ fn run_in_pool(
         scene: scene.name.clone(),
         scene_file: scene_file.display().to_string(),
         pressure_method: sim.pressure_method(),
-        n_particles: particles_per_process.iter().sum(),
+        n_particles: per_process.iter().map(|p| p.0).sum(),
         n_fluid: sim.last_report().stats.n_fluid,
-        n_processes: particles_per_process.len(),
-        particles_per_process,
+        n_processes: per_process.len(),
+        particles_per_process: per_process.iter().map(|p| p.0).collect(),
+        halo_copies_per_process: per_process.iter().map(|p| p.1).collect(),
         split_timing: sim.split().map(|s| s.timing()),
         // With those past an open side after the last step (removed at the next one's start).
         fluid_lost: sim.fluid_lost() + sim.last_report().stats.n_leaving as u64,

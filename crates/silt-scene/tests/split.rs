@@ -58,9 +58,12 @@ fn split(scene: &Scene, steps: usize, ranks: usize) -> (Outcome, [Vec<usize>; 2]
             .map(|rank| {
                 scope.spawn(move || {
                     let mut sim = scene.build().unwrap().simulation.split_over(Box::new(rank)).unwrap();
-                    let counts_at_start = sim.particles_per_process();
+                    let counts = |sim: &mut silt_coupling::Simulation| {
+                        sim.particles_per_process().map(|c| c.into_iter().map(|(own, _)| own).collect::<Vec<_>>())
+                    };
+                    let counts_at_start = counts(&mut sim);
                     let per_step: Vec<[u64; 5]> = (0..steps).map(|_| figures(sim.step().unwrap())).collect();
-                    let counts_at_end = sim.particles_per_process();
+                    let counts_at_end = counts(&mut sim);
                     let all = sim.gather_particles()?;
                     Some(((rows(&all), per_step), [counts_at_start?, counts_at_end?]))
                 })

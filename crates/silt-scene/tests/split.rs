@@ -78,10 +78,13 @@ fn split(scene: &Scene, steps: usize, ranks: usize) -> (Outcome, [Vec<usize>; 2]
 /// `case` at `spacing` for `steps` steps on each of `ranks` processes against one; with
 /// `migrates`, particles must also have changed process by the end.
 fn compare(case: &str, spacing: f64, steps: usize, ranks: &[usize], migrates: bool) {
-    let scene = scene(case, spacing);
-    let (one_rows, one_steps) = one_process(&scene, steps);
+    compare_scene(case, &scene(case, spacing), steps, ranks, migrates);
+}
+
+fn compare_scene(case: &str, scene: &Scene, steps: usize, ranks: &[usize], migrates: bool) {
+    let (one_rows, one_steps) = one_process(scene, steps);
     for &r in ranks {
-        let ((rows, per_step), [at_start, at_end]) = split(&scene, steps, r);
+        let ((rows, per_step), [at_start, at_end]) = split(scene, steps, r);
         assert_eq!(rows.len(), one_rows.len(), "{case} on {r} ranks: particle count");
         let differing = rows.iter().zip(&one_rows).filter(|(a, b)| a != b).count();
 
@@ -116,4 +119,26 @@ fn the_dam_break_split_over_ranks_is_bit_identical() {
 #[test]
 fn the_landslide_split_over_ranks_is_bit_identical() {
     compare("submarine_landslide.ron", 0.03, 400, &[2, 3], false);
+}
+
+/// The landslide with its water made a paste (10⁶ Pa·s) and its implicit viscous solve taken
+/// to a relative residual of 1e-12, so that the conjugate gradient runs more iterations than the
+/// halo has columns: an error entering at the halo's outer edge, one column per iteration, would
+/// then reach the slab within one solve, unless the halo is refreshed before every product (as
+/// it is). The same bits on 2 ranks as on one.
+#[test]
+fn a_long_implicit_solve_split_over_ranks_is_bit_identical() {
+    let mut scene = scene("submarine_landslide.ron", 0.03);
+    scene.physics.viscous_solver = silt_coupling::ViscousSolver::Implicit { tolerance: 1e-12, max_iterations: 500 };
+    for fluid in &mut scene.fluids {
+        if let silt_rheology::Material::Newtonian(water) = &mut fluid.rheology {
+            water.viscosity = 1.0e6;
+        }
+    }
+    let mut sim = scene.build().unwrap().simulation;
+    let iterations = (0..20).map(|_| sim.step().unwrap().viscous_iterations).max().unwrap();
+    let halo = scene.build().unwrap().simulation.split_over(Box::new(silt_parallel::OneProcess)).unwrap();
+    let halo_columns = halo.split().unwrap().halo_columns();
+    assert!(iterations > 2 * halo_columns, "{iterations} iterations, {halo_columns} halo columns");
+    compare_scene("submarine_landslide.ron (viscous water)", &scene, 60, &[2], false);
 }

@@ -233,8 +233,8 @@ fn write_report(dir: &Path, points: &[Point], rate: f64) -> Result<String, Strin
     md.push_str(
         "\nWhat limits it: the slab. Its halo is the domain's whole height, so at a fixed particle count the copies a process \
          computes twice grow as a share of its own with R (the strong column above); a 2D decomposition would bound them by \
-         a square's perimeter. The refresh's all-to-all also pays one message per process pair, empty or not, which a \
-         neighbours-only exchange would avoid. Measured points above 2 processes share this machine's cores.\n",
+         a square's perimeter. The step's refreshes go to the neighbours only; a repartition is an all-to-all, one message \
+         per process pair, which the model leaves out. Measured points above 2 processes share this machine's cores.\n",
     );
     let chart = Chart {
         title: "Split run: exchanges and redundant work".into(),

@@ -343,7 +343,11 @@ impl Split {
                 particles.encode(i as usize, out);
             }
         }
-        self.processes.exchange(&self.outgoing, &mut self.incoming);
+        let len = particles.record_len();
+        for (into, list) in self.incoming.iter_mut().zip(&self.receive) {
+            into.resize(list.len() * len, 0);
+        }
+        self.processes.exchange_known(&self.outgoing, &mut self.incoming);
         for (records, list) in self.incoming.iter().zip(&self.receive) {
             particles.overwrite_records(list, records)?;
         }
@@ -363,7 +367,10 @@ impl Split {
                 }
             }
         }
-        self.processes.exchange(&self.outgoing, &mut self.incoming);
+        for (into, list) in self.incoming.iter_mut().zip(&self.receive) {
+            into.resize(list.len() * 8 * T::N, 0);
+        }
+        self.processes.exchange_known(&self.outgoing, &mut self.incoming);
         for (bytes, list) in self.incoming.iter().zip(&self.receive) {
             assert_eq!(bytes.len(), list.len() * 8 * T::N, "halo lists out of step between processes");
             for (&i, entry) in list.iter().zip(bytes.chunks_exact(8 * T::N)) {

@@ -93,6 +93,27 @@ impl Processes for World {
         largest
     }
 
+    fn exchange_known(&self, outgoing: &[Vec<u8>], incoming: &mut [Vec<u8>]) {
+        let me = self.rank();
+        incoming[me].clone_from(&outgoing[me]);
+        // Non-blocking sends to the ranks with something to receive, blocking receives from
+        // those with something to send; one message per pair and call (MPI keeps their order).
+        rsmpi::request::scope(|scope| {
+            let mut sends = Vec::new();
+            for (to, out) in outgoing.iter().enumerate() {
+                if to != me && !out.is_empty() {
+                    let request = self.world.process_at_rank(to as rsmpi::Rank).immediate_send(scope, &out[..]);
+                    sends.push(rsmpi::request::WaitGuard::from(request));
+                }
+            }
+            for (from, into) in incoming.iter_mut().enumerate() {
+                if from != me && !into.is_empty() {
+                    self.world.process_at_rank(from as rsmpi::Rank).receive_into(&mut into[..]);
+                }
+            }
+        });
+    }
+
     fn exchange(&self, outgoing: &[Vec<u8>], incoming: &mut [Vec<u8>]) {
         let mut buffers = self.exchange.borrow_mut();
         let b = &mut *buffers;

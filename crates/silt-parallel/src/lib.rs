@@ -37,6 +37,15 @@ pub trait Processes {
     /// `incoming[r]` what rank `r` sent to it: an all-to-all of bytes, the particle records of
     /// a halo refresh or a migration. Both slices are `size()` long.
     fn exchange(&self, outgoing: &[Vec<u8>], incoming: &mut [Vec<u8>]);
+
+    /// As [`exchange`](Self::exchange), where every process already knows what it receives:
+    /// `incoming[r]` comes sized to the bytes rank `r` sends it (empty for none), and rank `r`'s
+    /// `outgoing` to this one is exactly that long. Messages then go between the pairs that
+    /// have something to say only (a halo's neighbours), not between every pair. The default is
+    /// the all-to-all.
+    fn exchange_known(&self, outgoing: &[Vec<u8>], incoming: &mut [Vec<u8>]) {
+        self.exchange(outgoing, incoming);
+    }
 }
 
 /// A run on one process: the reductions are the local values.

@@ -115,18 +115,33 @@ fn processes() -> Result<Option<Box<dyn silt_parallel::Processes + Send>>, ExitC
     use silt_parallel::Processes as _;
     match silt_mpi::World::initialize() {
         Some(world) if world.size() > 1 => Ok(Some(Box::new(world))),
-        _ => Ok(None),
+        Some(_) => Ok(None),
+        None if launched_processes() > 1 => {
+            // Each process would otherwise run the whole scene into the same directory.
+            eprintln!(
+                "error: started on {} processes, but MPI could not be initialised with threads \
+                 (MPI_THREAD_SERIALIZED): use an MPI library built with thread support",
+                launched_processes()
+            );
+            Err(ExitCode::from(EXIT_BAD_INPUT))
+        }
+        None => Ok(None),
     }
+}
+
+/// The process count a launcher says this process is one of (Open MPI's `mpirun`, or a PMI
+/// launcher such as `srun`), 1 when started alone.
+fn launched_processes() -> usize {
+    ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"]
+        .iter()
+        .filter_map(|var| std::env::var(var).ok()?.parse::<usize>().ok())
+        .max()
+        .unwrap_or(1)
 }
 
 #[cfg(not(feature = "mpi"))]
 fn processes() -> Result<Option<Box<dyn silt_parallel::Processes + Send>>, ExitCode> {
-    // What Open MPI's and the PMI launchers (srun, mpiexec.hydra) set in each process.
-    let launched = ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"]
-        .iter()
-        .filter_map(|var| std::env::var(var).ok()?.parse::<usize>().ok())
-        .max()
-        .unwrap_or(1);
+    let launched = launched_processes();
     if launched > 1 {
         eprintln!(
             "error: started on {launched} processes, but this silt was built without MPI: build it with \

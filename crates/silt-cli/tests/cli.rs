@@ -293,3 +293,24 @@ fn a_damaged_checkpoint_is_refused_with_a_reason() {
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("no checkpoint"), "{stderr}");
 }
+
+/// A build without MPI started by a launcher on several processes stops with a clear error
+/// (each process would otherwise run the whole scene into the same directory), and writes
+/// nothing. (This test binary is the default build, without the feature `mpi`.)
+#[test]
+#[cfg(not(feature = "mpi"))]
+fn a_build_without_mpi_refuses_to_run_on_several_processes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("out");
+    let out = Command::new(env!("CARGO_BIN_EXE_silt"))
+        .args(["run", "cases/dam_break.ron", "--max-steps", "1", "--out"])
+        .arg(&out_dir)
+        .env("OMPI_COMM_WORLD_SIZE", "4")
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("built without MPI") && stderr.contains("--features mpi"), "{stderr}");
+    assert!(!out_dir.exists());
+}

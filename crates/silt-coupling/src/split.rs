@@ -176,11 +176,6 @@ impl Split {
         &self.slabs
     }
 
-    /// The reductions and exchanges of the run.
-    pub fn processes(&self) -> &dyn Processes {
-        &*self.processes
-    }
-
     /// The columns rank `r` holds, its slab and its halo.
     fn reach(&self, r: usize) -> Range<usize> {
         let own = self.slabs.columns(r);
@@ -213,7 +208,8 @@ impl Split {
     /// The sums over the whole domain of `width` quantities whose per-column partials this
     /// process gives for its own columns (`partials[k * width + q]`, column by column): every
     /// process's partials gathered in rank order, which is column order, and added column after
-    /// column: one process's bits.
+    /// column: one process's bits. A process may also give one partial for its whole slab (a
+    /// count): the sum is then over the processes in rank order. The buffer is reused.
     pub fn column_sums(&mut self, partials: &[f64], width: usize, sums: &mut [f64]) {
         let started = Instant::now();
         self.processes.gather_all(partials, &mut self.gathered);

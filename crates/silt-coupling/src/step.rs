@@ -502,9 +502,9 @@ impl Simulation {
             .flat_map(|c| order.column(c).iter())
             .filter(|&&i| p.kind[i as usize] == Kind::Fluid && p.pressure[i as usize] <= 0.0)
             .count();
-        let mut all = Vec::new();
-        split.processes().gather_all(&[here as Real], &mut all);
-        report.n_free_surface = all.iter().map(|&n| n as usize).sum();
+        let mut total = [0.0];
+        split.column_sums(&[here as Real], 1, &mut total);
+        report.n_free_surface = total[0] as usize;
     }
 
     /// A step's failure agreed by every process of a split run: the first failing process's

@@ -773,10 +773,9 @@ impl Simulation {
         // for the energy check only, the work they took, added in rank order).
         let (lost_before, open_work) = match &mut self.split {
             Some(split) => {
-                let mut all = Vec::new();
-                split.processes().gather_all(&[self.open.lost() as Real, self.open.work()], &mut all);
-                let lost = all.iter().step_by(2).map(|&n| n as u64).sum();
-                let work = all.iter().skip(1).step_by(2).sum();
+                let mut total = [0.0; 2];
+                split.column_sums(&[self.open.lost() as Real, self.open.work()], 2, &mut total);
+                let (lost, work) = (total[0] as u64, total[1]);
                 self.split_lost = (lost, work);
                 (lost, work)
             }

@@ -30,7 +30,7 @@ fn operators(c: &mut Criterion) {
     let mut group = c.benchmark_group("consistency_operators");
     let sim = silt_benches::dam_break(10_000, 0);
     let p = &sim.particles;
-    let list = silt_benches::neighbour_list(&sim);
+    let (_, list) = silt_benches::neighbour_list(&sim);
     let stencil =
         Stencil { neighbours: &list, positions: &p.position, weight: sim.weight(), reference: sim.reference() };
     let pressure: Vec<f64> = p.position.iter().map(|x| 1000.0 * 9.81 * (2.0 - x.y).max(0.0)).collect();

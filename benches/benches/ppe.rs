@@ -15,7 +15,7 @@ fn ppe(c: &mut Criterion) {
     for n in [10_000usize, 100_000] {
         let sim = silt_benches::dam_break(n, 0);
         let p = &sim.particles;
-        let list = silt_benches::neighbour_list(&sim);
+        let (search, list) = silt_benches::neighbour_list(&sim);
         let stencil =
             Stencil { neighbours: &list, positions: &p.position, weight: sim.weight(), reference: sim.reference() };
         let mut n_star = vec![0.0; p.len()];
@@ -26,6 +26,7 @@ fn ppe(c: &mut Criterion) {
         }
         let input = PressureInput {
             stencil,
+            order: search.cell_columns(),
             number_density: &n_star,
             velocity: &p.velocity,
             rest_density: &p.density,
@@ -57,7 +58,7 @@ fn ppe(c: &mut Criterion) {
                 b.iter(|| {
                     // Cold start every time, so that CG is not flattered by its own last answer.
                     pressure.iter_mut().for_each(|v| *v = 0.0);
-                    ppe.solve(&input, &mut pressure).expect("solvable");
+                    ppe.solve(&input, &mut pressure, None).expect("solvable");
                 })
             });
         }
@@ -66,7 +67,7 @@ fn ppe(c: &mut Criterion) {
         group.bench_function(format!("solve_consistent_{label}"), |b| {
             b.iter(|| {
                 pressure.iter_mut().for_each(|v| *v = 0.0);
-                ppe.solve(&input, &mut pressure).expect("solvable");
+                ppe.solve(&input, &mut pressure, None).expect("solvable");
             })
         });
     }

@@ -52,13 +52,13 @@ pub fn jet_scour(method: Method, warm_up: usize) -> Simulation {
     shipped("jet_scour", method, warm_up)
 }
 
-/// The neighbour list (radius r_e) of `sim`'s particles as they are, for timing operators on
+/// The neighbour search and list (radius r_e) of `sim`'s particles as they are, for timing operators on
 /// them.
-pub fn neighbour_list(sim: &Simulation) -> silt_particles::NeighbourList {
+pub fn neighbour_list(sim: &Simulation) -> (silt_particles::NeighbourSearch, silt_particles::NeighbourList) {
     let (lo, hi) = sim.params().domain;
     let pad = silt_math::Vec2::repeat(0.2);
     let mut search = silt_particles::NeighbourSearch::new(lo - pad, hi + pad, sim.reference().influence_radius);
     let mut list = silt_particles::NeighbourList::new();
     search.build(&sim.particles.position, &mut list);
-    list
+    (search, list)
 }

@@ -30,16 +30,22 @@
 //!
 //! **Implicit solves.** The implicit viscous solve's conjugate gradient refreshes the halo of
 //! every vector its product reads (the first guess, each direction) and sums its dot products
-//! over the processes' columns in column order (`krylov::BlockedCg::solve`).
+//! over the processes' columns in column order (`krylov::BlockedCg::solve`). The PPE's
+//! consistent solve does the same through [`silt_pressure::Spread`], which `Split` implements:
+//! its sweeps (or conjugate-gradient and MPRGP products) refresh the halo of the vector they
+//! read, its density error and dot products are column sums, and the pressure's halo is
+//! refreshed after the solve. A PPE run then gives the same bits on any number of processes.
 //!
-//! What a split run cannot do yet is refused at setup ([`unsupported`]): the PPE and the
-//! pore-pressure solve (global solves whose sweeps and line searches would need the same),
-//! open boundaries (particles created or counted at sections), and a periodic x.
+//! What a split run cannot do yet is refused at setup ([`unsupported`]): the PPE's λ-Laplacian
+//! system (assembled and factorised whole), the pore-pressure solve (its Newton line searches
+//! would need the same treatment), open boundaries (particles created or counted at sections),
+//! and a periodic x.
 
 use crate::krylov::Unknown;
 use silt_math::{Real, Vec2};
 use silt_parallel::Processes;
 use silt_particles::{CellOrder, NeighbourSearch, Particles, RecordError, Slabs};
+use silt_pressure::Spread;
 use std::ops::Range;
 use std::time::Instant;
 
@@ -48,6 +54,14 @@ use std::time::Instant;
 /// (it moves up to half the skin between builds), one because a refresh takes a copy from the
 /// process whose slab holds its build column, which may be a column from where it is now.
 pub const HALO_MARGIN: usize = 2;
+
+/// Columns of halo the PPE's consistent solve adds to the step's chain. The solve reads, for a
+/// row, its neighbours' displacements, each from that neighbour's pairs: positions two columns
+/// out, where the weakly compressible step's extrapolated wall pressure reads one. Its vectors'
+/// halos are refreshed before each product and the pressure's after the solve, so the sweeps
+/// do not eat into the halo one by one. One column would do by this count; the second is a
+/// margin, since a halo too shallow shows as differing bits, not as a failure.
+pub const PPE_EXTRA_COLUMNS: usize = 2;
 
 /// Wall-clock seconds a process of a split run spent in its exchanges so far, by kind (the
 /// communication a split run adds to the step; the halo's redundant work is not in it).
@@ -92,21 +106,22 @@ pub struct Split {
     reduction_seconds: std::cell::Cell<f64>,
 }
 
-/// Why a scene cannot run split over several processes, if it cannot.
+/// Why a scene cannot run split over several processes, if it cannot (`pressure`: why its
+/// pressure method cannot, if it cannot).
 pub(crate) fn unsupported(
-    pressure_method: silt_pressure::Method,
+    pressure: Option<&'static str>,
     pore_pressure: bool,
     open_boundaries: bool,
     periodic_x: bool,
-) -> Option<&'static str> {
-    if pressure_method != silt_pressure::Method::Wc {
-        Some("the semi-implicit pressure (a global solve): use the weakly compressible pressure, or run on one process")
+) -> Option<String> {
+    if let Some(what) = pressure {
+        Some(format!("{what}: run on one process"))
     } else if pore_pressure {
-        Some("the pore-pressure module (a global solve): run on one process")
+        Some("the pore-pressure module (a global solve): run on one process".into())
     } else if open_boundaries {
-        Some("open boundaries (inlets, outlets, sinks): run on one process")
+        Some("open boundaries (inlets, outlets, sinks): run on one process".into())
     } else if periodic_x {
-        Some("a periodic x: run on one process")
+        Some("a periodic x: run on one process".into())
     } else {
         None
     }
@@ -471,4 +486,23 @@ pub(crate) fn sort_by_id(particles: &mut Particles) {
     let mut order: Vec<u32> = (0..particles.len() as u32).collect();
     order.sort_unstable_by_key(|&i| particles.id[i as usize]);
     particles.permute(&order);
+}
+
+/// The PPE's view of the split: its sums and halo refreshes are the split's.
+impl Spread for Split {
+    fn own_columns(&self) -> Range<usize> {
+        Split::own_columns(self)
+    }
+
+    fn column_sums(&mut self, partials: &[Real], width: usize, sums: &mut [Real]) {
+        Split::column_sums(self, partials, width, sums);
+    }
+
+    fn max(&mut self, local: Real) -> Real {
+        Split::max(self, local)
+    }
+
+    fn refresh(&mut self, values: &mut [Real]) {
+        self.refresh_values(values);
+    }
 }

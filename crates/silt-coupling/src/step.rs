@@ -356,14 +356,15 @@ impl Simulation {
     /// On one process this is the unsplit run. Refused for what a split run cannot do yet.
     pub fn split_over(mut self, processes: Box<dyn Processes + Send>) -> Result<Self, SetupError> {
         if let Some(what) = split::unsupported(
-            self.pressure_method(),
+            self.pressure.unsplittable(),
             self.params.pore_pressure.is_some(),
             self.open.len() > 0,
             self.params.periodic_x,
         ) {
-            return Err(SetupError::NotSplittable(what.to_string()));
+            return Err(SetupError::NotSplittable(what));
         }
-        let stages = self.modules.neighbour_stages();
+        let semi_implicit = self.pressure_method() == Method::Ppe;
+        let stages = self.modules.neighbour_stages() + split::PPE_EXTRA_COLUMNS * usize::from(semi_implicit);
         let (split, keep) = Split::new(processes, &self.search, &self.scratch.built_at, stages)
             .map_err(|e| SetupError::NotSplittable(e.to_string()))?;
         // Each process's counts start from its own particles: only the first keeps the totals

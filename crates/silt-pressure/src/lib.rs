@@ -16,13 +16,18 @@ pub use wc::{DERIVED_MACH, SoundSpeed, WallPressure, WcParams, WeaklyCompressibl
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
 use silt_operators::{KernelWeight, Stencil};
-use silt_particles::Kind;
+use silt_particles::{CellOrder, Kind};
+use std::ops::Range;
 
 /// What a pressure solver may read: the predicted state of METHOD.md §4.
 #[derive(Clone, Copy, Debug)]
 pub struct PressureInput<'a> {
     /// Neighbours, predicted positions `x*`, weight and `n0`, `λ`.
     pub stencil: Stencil<'a, KernelWeight>,
+    /// Every particle of the stencil's last build, column by column of its grid in canonical
+    /// order: a global solve takes its sums in this order, so that they depend neither on the
+    /// thread count nor on the store's order nor on how many processes share the domain.
+    pub order: CellOrder<'a>,
     /// Predicted number density `n*`.
     pub number_density: &'a [Real],
     /// Predicted velocity `u*` [m/s].
@@ -86,10 +91,44 @@ pub enum PressureError {
     NotConverged(String),
 }
 
+/// A solve whose store is one slab of a domain split over several processes (issue 17), with
+/// halo copies of its neighbours' particles: what a global iteration needs beyond its own rows.
+pub trait Spread {
+    /// The columns of [`PressureInput::order`] whose particles this process owns: its sums are
+    /// over these columns' particles (each particle of the domain is owned by one process).
+    fn own_columns(&self) -> Range<usize>;
+
+    /// The sums over every process of `width` quantities given per own column
+    /// (`partials[k * width + q]`, column after column), added from zero one column after the
+    /// other in column order: the bits one process gets summing all columns in order.
+    fn column_sums(&mut self, partials: &[Real], width: usize, sums: &mut [Real]);
+
+    /// The largest `local` over the processes.
+    fn max(&mut self, local: Real) -> Real;
+
+    /// Overwrites every halo copy's entry of `values` (one per local particle) with its owner's.
+    fn refresh(&mut self, values: &mut [Real]);
+}
+
 /// A pressure method: computes `p^{k+1}` for every particle from the predicted state.
 pub trait PressureSolver: Send {
-    /// Writes the new pressure of every particle.
-    fn solve(&mut self, input: &PressureInput<'_>, pressure: &mut [Real]) -> Result<PressureReport, PressureError>;
+    /// Writes the new pressure of every particle. On a split run (`spread`), the store is one
+    /// process's slab with its halo copies, and every process calls this at once: the pressure
+    /// of the slab's own particles is then what one process computes for the whole domain, and
+    /// the copies' is their owners'.
+    fn solve(
+        &mut self,
+        input: &PressureInput<'_>,
+        pressure: &mut [Real],
+        spread: Option<&mut dyn Spread>,
+    ) -> Result<PressureReport, PressureError>;
+
+    /// Why this method cannot run split over processes, if it cannot (an assembled global
+    /// system, say). A method that reads only a particle's neighbours, or takes every sum and
+    /// neighbour value of a global iteration through its [`Spread`], returns `None`.
+    fn unsplittable(&self) -> Option<&'static str> {
+        Some("this pressure method takes no split run")
+    }
 
     /// How the rest of the step treats this method (see [`Policy`]).
     fn policy(&self) -> Policy;

@@ -2,7 +2,7 @@
 
 use crate::{
     BufferPressure, CflSignal, DensityEvolution, Method, Policy, PressureError, PressureGradient, PressureInput,
-    PressureReport, PressureSolver,
+    PressureReport, PressureSolver, Spread,
 };
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::solvers::Solve;
@@ -14,7 +14,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::{DIM_REAL, Real, Vec2};
 use silt_operators::{Weight, divergence};
-use silt_particles::Kind;
+use silt_particles::{CellOrder, Kind};
+use std::ops::Range;
 
 /// The linear solver of the pressure system.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
@@ -378,9 +379,77 @@ fn relative_residual(a: &SparseColMat<usize, Real>, x: &Col<Real>, b: &Col<Real>
     (&(a * x) - b).norm_l2() / b_norm
 }
 
-/// Rows per block of the pair cache and per partial sum of the density error: fixed, so that the
-/// sum, and hence the sweep count, is the same whatever the thread count.
+/// Rows per block of the pair cache and per parallel task of the row loops.
 const ROWS_PER_BLOCK: usize = 256;
+
+/// The rows a consistent solve sums over and how: the particles of `order` column by column,
+/// each column's in its canonical order, the columns in order (from zero, one after the other),
+/// over this process's own columns and then, on a split run, over every process's. A sum, and
+/// hence the iteration count, is then the same whatever the thread count, the store's order and
+/// the number of processes. On a split run the halo copies' entries of a vector are overwritten
+/// by their owners' before a product reads them (`refresh`).
+struct Rows<'a, 's> {
+    order: CellOrder<'a>,
+    columns: Range<usize>,
+    spread: Option<&'s mut dyn Spread>,
+}
+
+impl<'a, 's> Rows<'a, 's> {
+    fn new(order: CellOrder<'a>, spread: Option<&'s mut dyn Spread>) -> Self {
+        let columns = spread.as_ref().map_or(0..order.n_columns(), |s| s.own_columns());
+        Self { order, columns, spread }
+    }
+
+    /// `Σ_k term(k)` of `W` quantities at once over the rows; `partial` is reused scratch.
+    fn sums<const W: usize>(&mut self, partial: &mut Vec<Real>, term: impl Fn(usize) -> [Real; W] + Sync) -> [Real; W] {
+        let order = self.order;
+        partial.resize(self.columns.len() * W, 0.0);
+        partial.par_chunks_mut(W).zip(self.columns.clone().into_par_iter()).for_each(|(out, c)| {
+            let mut acc = [0.0; W];
+            for &i in order.column(c) {
+                let t = term(i as usize);
+                for (a, t) in acc.iter_mut().zip(t) {
+                    *a += t;
+                }
+            }
+            out.copy_from_slice(&acc);
+        });
+        let mut sums = [0.0; W];
+        match self.spread.as_deref_mut() {
+            Some(spread) => spread.column_sums(partial, W, &mut sums),
+            None => {
+                for column in partial.chunks_exact(W) {
+                    for (s, v) in sums.iter_mut().zip(column) {
+                        *s += v;
+                    }
+                }
+            }
+        }
+        sums
+    }
+
+    /// `min_k term(k)` over the rows (∞ for none).
+    fn min(&mut self, term: impl Fn(usize) -> Real + Sync) -> Real {
+        let order = self.order;
+        let local = self
+            .columns
+            .clone()
+            .into_par_iter()
+            .map(|c| order.column(c).iter().map(|&i| term(i as usize)).fold(Real::INFINITY, Real::min))
+            .reduce(|| Real::INFINITY, Real::min);
+        match self.spread.as_deref_mut() {
+            Some(spread) => -spread.max(-local),
+            None => local,
+        }
+    }
+
+    /// On a split run, the halo copies' entries of `values` take their owners'.
+    fn refresh(&mut self, values: &mut [Real]) {
+        if let Some(spread) = self.spread.as_deref_mut() {
+            spread.refresh(values);
+        }
+    }
+}
 
 /// One neighbour pair of the consistent system: `g = −w'(r)/r · x_ij`, the pair's share of
 /// `∂n_i/∂x_j` with its sign. Stored in single precision: the sweeps stream the pairs from
@@ -420,25 +489,16 @@ struct MatrixFree {
     diag: Vec<Real>,
     rhs: Vec<Real>,
     displacement: Vec<Vec2>,
-    partial_error: Vec<Real>,
+    /// A Jacobi sweep's share of the density error, per row.
+    row_error: Vec<Real>,
+    /// Per-column partial sums (see `Rows::sums`).
+    partial: Vec<Real>,
     /// The conjugate gradient's vectors (residual, preconditioned residual, direction, product)
     /// and the rows it iterates on.
     cg: [Vec<Real>; 4],
     in_set: Vec<bool>,
     /// √diag on the active rows (0 elsewhere): MPRGP's scaling.
     scale: Vec<Real>,
-    /// Fixed-chunk partial sums of two quantities at once.
-    partial_pairs: Vec<(Real, Real)>,
-}
-
-/// `Σ_k f(k)` over `0..n`, summed in fixed chunks of `ROWS_PER_BLOCK` (the same at any thread
-/// count); `partial` is reused scratch.
-fn chunked_sum(n: usize, partial: &mut Vec<Real>, f: impl Fn(usize) -> Real + Sync) -> Real {
-    partial.resize(n.div_ceil(ROWS_PER_BLOCK), 0.0);
-    partial.par_iter_mut().enumerate().for_each(|(c, out)| {
-        *out = (c * ROWS_PER_BLOCK..((c + 1) * ROWS_PER_BLOCK).min(n)).map(&f).sum();
-    });
-    partial.iter().sum()
 }
 
 impl MatrixFree {
@@ -571,33 +631,33 @@ impl MatrixFree {
     /// One relaxed Jacobi sweep with p ≥ 0: `D W Dᵀ p` from the cached pairs, then the update of
     /// every active row. Returns the summed |residual| where the fluid is compressed (p > 0 or
     /// still compressed; expanded regions at p = 0 are free surface).
-    fn sweep(&mut self, input: &PressureInput<'_>, pressure: &mut [Real], relaxation: Real) -> Real {
-        const RELAXATION_ROWS: usize = ROWS_PER_BLOCK;
-        let n = input.kind.len();
+    fn sweep(
+        &mut self,
+        input: &PressureInput<'_>,
+        pressure: &mut [Real],
+        relaxation: Real,
+        rows: &mut Rows<'_, '_>,
+    ) -> Real {
         let mut displacement = std::mem::take(&mut self.displacement);
         self.displace(input, pressure, &mut displacement);
-        let mut partial = std::mem::take(&mut self.partial_error);
-        partial.resize(n.div_ceil(RELAXATION_ROWS), 0.0);
-        pressure.par_chunks_mut(RELAXATION_ROWS).zip(partial.par_iter_mut()).enumerate().for_each(
-            |(c, (p_chunk, out))| {
-                let mut sum = 0.0;
-                for (offset, p) in p_chunk.iter_mut().enumerate() {
-                    let k = c * RELAXATION_ROWS + offset;
-                    if !self.active[k] {
-                        continue;
-                    }
-                    let residual = self.rhs[k] - self.divergence_at(k, &displacement);
-                    if *p > 0.0 || residual > 0.0 {
-                        sum += residual.abs();
-                    }
-                    *p = (*p + relaxation * residual / self.diag[k]).max(0.0);
+        let mut row_error = std::mem::take(&mut self.row_error);
+        row_error.resize(input.kind.len(), 0.0);
+        pressure.par_iter_mut().zip(row_error.par_iter_mut()).enumerate().with_min_len(ROWS_PER_BLOCK).for_each(
+            |(k, (p, error))| {
+                *error = 0.0;
+                if !self.active[k] {
+                    return;
                 }
-                *out = sum;
+                let residual = self.rhs[k] - self.divergence_at(k, &displacement);
+                if *p > 0.0 || residual > 0.0 {
+                    *error = residual.abs();
+                }
+                *p = (*p + relaxation * residual / self.diag[k]).max(0.0);
             },
         );
-        let total = partial.iter().sum();
+        let [total] = rows.sums(&mut self.partial, |k| [row_error[k]]);
         self.displacement = displacement;
-        self.partial_error = partial;
+        self.row_error = row_error;
         total
     }
 }
@@ -606,7 +666,12 @@ impl SemiImplicit {
     /// Caches the pairs, sets the right-hand side and warm-starts `pressure` for either
     /// iteration on the consistent system; returns the factor `κ Δt² / n0` and the number of
     /// active rows, which turn a summed residual into a mean density error.
-    fn set_up_consistent(&mut self, input: &PressureInput<'_>, pressure: &mut [Real]) -> (Real, Real) {
+    fn set_up_consistent(
+        &mut self,
+        input: &PressureInput<'_>,
+        pressure: &mut [Real],
+        rows: &mut Rows<'_, '_>,
+    ) -> (Real, Real) {
         let s = &input.stencil;
         let kappa = DIM_REAL / s.reference.s0;
         let n0 = s.reference.n0;
@@ -643,12 +708,15 @@ impl SemiImplicit {
         for (i, (p, &active)) in pressure.iter_mut().zip(&mf.active).enumerate() {
             *p = if active { warm_start * p.max(0.0) } else { input.prescribed_at(i).unwrap_or(0.0) };
         }
-        let n_active = mf.active.iter().filter(|&&a| a).count().max(1) as Real;
-        (kappa * dt * dt / n0, n_active)
+        let active = &mf.active;
+        let [n_active] = rows.sums(&mut mf.partial, |k| [Real::from(u8::from(active[k]))]);
+        (kappa * dt * dt / n0, n_active.max(1.0))
     }
 
     /// The consistent system with p ≥ 0 by `iteration`; returns (products with the matrix —
-    /// sweeps or conjugate-gradient iterations —, mean density error).
+    /// sweeps or conjugate-gradient iterations —, mean density error). On a split run every
+    /// product first refreshes the halo of the vector it reads, and the pressure's halo is
+    /// refreshed at the end.
     fn solve_consistent(
         &mut self,
         input: &PressureInput<'_>,
@@ -656,37 +724,38 @@ impl SemiImplicit {
         density_tolerance: Real,
         max_iterations: usize,
         iteration: ConsistentIteration,
+        spread: Option<&mut dyn Spread>,
     ) -> (usize, Real) {
         // ω = 0.5 as in IISPH; 0.7 already diverges on the dam break.
         const RELAXATION: Real = 0.5;
-        let (to_density, n_active) = self.set_up_consistent(input, pressure);
+        let mut rows = Rows::new(input.order, spread);
+        let (to_density, n_active) = self.set_up_consistent(input, pressure, &mut rows);
+        let to_error = to_density / n_active;
         let mf = &mut self.matrix_free;
-        match iteration {
+        let (products, error) = match iteration {
             ConsistentIteration::ConjugateGradient => {
-                return mf.conjugate_gradient(
-                    input,
-                    pressure,
-                    density_tolerance,
-                    max_iterations,
-                    to_density / n_active,
-                );
+                mf.conjugate_gradient(input, pressure, density_tolerance, max_iterations, to_error, &mut rows)
             }
             ConsistentIteration::Proportioning => {
-                return mf.proportioning(input, pressure, density_tolerance, max_iterations, to_density / n_active);
+                mf.proportioning(input, pressure, density_tolerance, max_iterations, to_error, &mut rows)
             }
-            ConsistentIteration::Jacobi => {}
-        }
-        let mut sweeps = 0;
-        let mut error = Real::INFINITY;
-        while sweeps < max_iterations {
-            let sum = mf.sweep(input, pressure, RELAXATION);
-            sweeps += 1;
-            error = sum * to_density / n_active;
-            if error < density_tolerance {
-                break;
+            ConsistentIteration::Jacobi => {
+                let mut sweeps = 0;
+                let mut error = Real::INFINITY;
+                while sweeps < max_iterations {
+                    rows.refresh(pressure);
+                    let sum = mf.sweep(input, pressure, RELAXATION, &mut rows);
+                    sweeps += 1;
+                    error = sum * to_error;
+                    if error < density_tolerance {
+                        break;
+                    }
+                }
+                (sweeps, error)
             }
-        }
-        (sweeps, error)
+        };
+        rows.refresh(pressure);
+        (products, error)
     }
 }
 
@@ -704,82 +773,71 @@ impl MatrixFree {
         density_tolerance: Real,
         max_iterations: usize,
         to_error: Real,
+        rows: &mut Rows<'_, '_>,
     ) -> (usize, Real) {
         let n = input.kind.len();
         let mut products = 0;
         let mut error = Real::INFINITY;
         let [mut r, mut z, mut d, mut q] = std::mem::take(&mut self.cg);
         let mut in_set = std::mem::take(&mut self.in_set);
-        let mut partial = std::mem::take(&mut self.partial_error);
-        let mut pairs = std::mem::take(&mut self.partial_pairs);
+        let mut partial = std::mem::take(&mut self.partial);
         for v in [&mut r, &mut z, &mut d, &mut q] {
             v.resize(n, 0.0);
         }
         in_set.resize(n, false);
-        pairs.resize(n.div_ceil(ROWS_PER_BLOCK), (0.0, 0.0));
         let b = ROWS_PER_BLOCK;
+        // (summed |r|, r·z) over the set.
+        let measure = |rows: &mut Rows<'_, '_>, partial: &mut Vec<Real>, r: &[Real], z: &[Real], in_set: &[bool]| {
+            rows.sums(partial, |k| if in_set[k] { [r[k].abs(), r[k] * z[k]] } else { [0.0; 2] })
+        };
         while products < max_iterations {
             // The residual at the current pressure; the set is where the fluid carries pressure
             // or is still compressed. z = M⁻¹ r and d = z start the gradient from here.
             let active = std::mem::take(&mut self.active);
+            rows.refresh(pressure);
             self.product(input, pressure, &active, &mut q);
             products += 1;
             let (rhs, diag, p) = (&self.rhs, &self.diag, &*pressure);
-            (r.par_chunks_mut(b), z.par_chunks_mut(b), d.par_chunks_mut(b), in_set.par_chunks_mut(b))
+            (r.par_iter_mut(), z.par_iter_mut(), d.par_iter_mut(), in_set.par_iter_mut())
                 .into_par_iter()
-                .zip(pairs.par_iter_mut())
                 .enumerate()
-                .for_each(|(c, ((r, z, d, set), out))| {
-                    let (mut error, mut rz) = (0.0, 0.0);
-                    for o in 0..r.len() {
-                        let k = c * b + o;
-                        r[o] = if active[k] { rhs[k] - q[k] } else { 0.0 };
-                        set[o] = active[k] && (p[k] > 0.0 || r[o] > 0.0);
-                        z[o] = if set[o] { r[o] / diag[k] } else { 0.0 };
-                        d[o] = z[o];
-                        if set[o] {
-                            error += r[o].abs();
-                            rz += r[o] * z[o];
-                        }
-                    }
-                    *out = (error, rz);
+                .with_min_len(b)
+                .for_each(|(k, (r, z, d, set))| {
+                    *r = if active[k] { rhs[k] - q[k] } else { 0.0 };
+                    *set = active[k] && (p[k] > 0.0 || *r > 0.0);
+                    *z = if *set { *r / diag[k] } else { 0.0 };
+                    *d = *z;
                 });
             self.active = active;
-            let (sum, mut rz) = pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1));
+            let [sum, mut rz] = measure(rows, &mut partial, &r, &z, &in_set);
             error = sum * to_error;
             if error < density_tolerance {
                 break;
             }
             // Preconditioned conjugate gradient on the set, from the current pressure.
             while products < max_iterations {
+                rows.refresh(&mut d);
                 self.product(input, &d, &in_set, &mut q);
                 products += 1;
-                let dq = chunked_sum(n, &mut partial, |k| d[k] * q[k]);
+                let [dq] = rows.sums(&mut partial, |k| [d[k] * q[k]]);
                 // A direction without curvature (round-off at convergence): restart from here.
                 if dq.is_nan() || dq <= 0.0 {
                     break;
                 }
                 let alpha = rz / dq;
                 let diag = &self.diag;
-                (pressure.par_chunks_mut(b), r.par_chunks_mut(b), z.par_chunks_mut(b))
+                (pressure.par_iter_mut(), r.par_iter_mut(), z.par_iter_mut())
                     .into_par_iter()
-                    .zip(pairs.par_iter_mut())
                     .enumerate()
-                    .for_each(|(c, ((p, r, z), out))| {
-                        let (mut error, mut rz) = (0.0, 0.0);
-                        for o in 0..r.len() {
-                            let k = c * b + o;
-                            if in_set[k] {
-                                p[o] += alpha * d[k];
-                                r[o] -= alpha * q[k];
-                                z[o] = r[o] / diag[k];
-                                error += r[o].abs();
-                                rz += r[o] * z[o];
-                            }
+                    .with_min_len(b)
+                    .for_each(|(k, (p, r, z))| {
+                        if in_set[k] {
+                            *p += alpha * d[k];
+                            *r -= alpha * q[k];
+                            *z = *r / diag[k];
                         }
-                        *out = (error, rz);
                     });
-                let (sum, rz_next) = pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1));
+                let [sum, rz_next] = measure(rows, &mut partial, &r, &z, &in_set);
                 error = sum * to_error;
                 if error < density_tolerance {
                     break;
@@ -791,17 +849,24 @@ impl MatrixFree {
             // Tension is not carried: clamp, then the next residual updates the set.
             pressure.par_iter_mut().with_min_len(b).for_each(|p| *p = p.max(0.0));
         }
-        self.partial_pairs = pairs;
         self.cg = [r, z, d, q];
         self.in_set = in_set;
-        self.partial_error = partial;
+        self.partial = partial;
         (products, error)
     }
 }
 
 impl MatrixFree {
-    /// `out = S⁻¹ A S⁻¹ v` on the active rows (S = √diag), `scratch` holding `S⁻¹ v`.
-    fn scaled_product(&mut self, input: &PressureInput<'_>, v: &[Real], scratch: &mut [Real], out: &mut [Real]) {
+    /// `out = S⁻¹ A S⁻¹ v` on the active rows (S = √diag), `scratch` holding `S⁻¹ v` (its halo
+    /// refreshed on a split run).
+    fn scaled_product(
+        &mut self,
+        input: &PressureInput<'_>,
+        v: &[Real],
+        scratch: &mut [Real],
+        out: &mut [Real],
+        rows: &mut Rows<'_, '_>,
+    ) {
         let scale = std::mem::take(&mut self.scale);
         scratch
             .par_iter_mut()
@@ -809,6 +874,7 @@ impl MatrixFree {
             .zip(scale.par_iter())
             .with_min_len(ROWS_PER_BLOCK)
             .for_each(|((t, v), s)| *t = if *s > 0.0 { v / s } else { 0.0 });
+        rows.refresh(scratch);
         let active = std::mem::take(&mut self.active);
         self.product(input, scratch, &active, out);
         out.par_iter_mut().zip(scale.par_iter()).with_min_len(ROWS_PER_BLOCK).for_each(|(o, s)| {
@@ -821,8 +887,16 @@ impl MatrixFree {
     }
 
     /// The gradient `g = S⁻¹ (A x − b)` on the active rows at the pressure `x` (prescribed
-    /// values included), in `g`; `q` is scratch.
-    fn scaled_gradient(&mut self, input: &PressureInput<'_>, pressure: &[Real], g: &mut [Real], q: &mut [Real]) {
+    /// values included, its halo refreshed on a split run), in `g`; `q` is scratch.
+    fn scaled_gradient(
+        &mut self,
+        input: &PressureInput<'_>,
+        pressure: &mut [Real],
+        g: &mut [Real],
+        q: &mut [Real],
+        rows: &mut Rows<'_, '_>,
+    ) {
+        rows.refresh(pressure);
         let active = std::mem::take(&mut self.active);
         self.product(input, pressure, &active, q);
         let (rhs, scale) = (&self.rhs, &self.scale);
@@ -847,6 +921,7 @@ impl MatrixFree {
         density_tolerance: Real,
         max_iterations: usize,
         to_error: Real,
+        rows: &mut Rows<'_, '_>,
     ) -> (usize, Real) {
         // Γ = 1 (Dostál's usual choice); the projected step ᾱ = 0.5 is the relaxation that
         // keeps the Jacobi sweeps stable, so it is below 2 / ‖Ã‖ on our systems.
@@ -855,47 +930,35 @@ impl MatrixFree {
         let n = input.kind.len();
         let b = ROWS_PER_BLOCK;
         let [mut g, mut scratch, mut direction, mut q] = std::mem::take(&mut self.cg);
-        let mut partial = std::mem::take(&mut self.partial_error);
-        let mut pairs = std::mem::take(&mut self.partial_pairs);
+        let mut partial = std::mem::take(&mut self.partial);
         for v in [&mut g, &mut scratch, &mut direction, &mut q] {
             v.resize(n, 0.0);
         }
-        pairs.resize(n.div_ceil(b), (0.0, 0.0));
         let mut scale = std::mem::take(&mut self.scale);
         scale.clear();
         scale.extend(self.diag.iter().zip(&self.active).map(|(&d, &a)| if a { d.sqrt() } else { 0.0 }));
         self.scale = scale;
 
-        // (summed unscaled residual, |β|², |φ|²) at x in one pass, in fixed chunks: the
-        // residual where the fluid carries pressure or is still compressed, the chopped
-        // gradient β (rows at p = 0 the residual wants compressed) and the free gradient φ.
-        let measure =
-            |g: &[Real], x: &[Real], scale: &[Real], pairs: &mut Vec<(Real, Real)>, partial: &mut Vec<Real>| {
-                partial.resize(pairs.len(), 0.0);
-                pairs.par_iter_mut().zip(partial.par_iter_mut()).enumerate().for_each(|(c, (out, phi2))| {
-                    let (mut error, mut beta2) = (0.0, 0.0);
-                    *phi2 = 0.0;
-                    for k in c * b..((c + 1) * b).min(n) {
-                        if scale[k] > 0.0 && (x[k] > 0.0 || g[k] < 0.0) {
-                            error += scale[k] * g[k].abs();
-                            if x[k] > 0.0 {
-                                *phi2 += g[k] * g[k];
-                            } else {
-                                beta2 += g[k] * g[k];
-                            }
-                        }
-                    }
-                    *out = (error, beta2);
-                });
-                let (error, beta2) = pairs.iter().fold((0.0, 0.0), |a, x| (a.0 + x.0, a.1 + x.1));
-                (error, beta2, partial.iter().sum::<Real>())
-            };
+        // (summed unscaled residual, |β|², |φ|²) at x in one pass: the residual where the
+        // fluid carries pressure or is still compressed, the chopped gradient β (rows at p = 0
+        // the residual wants compressed) and the free gradient φ.
+        let measure = |g: &[Real], x: &[Real], scale: &[Real], rows: &mut Rows<'_, '_>, partial: &mut Vec<Real>| {
+            let [error, beta2, phi2] = rows.sums(partial, |k| {
+                if scale[k] > 0.0 && (x[k] > 0.0 || g[k] < 0.0) {
+                    let g2 = g[k] * g[k];
+                    if x[k] > 0.0 { [scale[k] * g[k].abs(), 0.0, g2] } else { [scale[k] * g[k].abs(), g2, 0.0] }
+                } else {
+                    [0.0; 3]
+                }
+            });
+            (error, beta2, phi2)
+        };
         let free =
             |g: &[Real], x: &[Real], scale: &[Real], k: usize| if scale[k] > 0.0 && x[k] > 0.0 { g[k] } else { 0.0 };
 
-        self.scaled_gradient(input, pressure, &mut g, &mut q);
+        self.scaled_gradient(input, pressure, &mut g, &mut q, rows);
         let mut products = 1;
-        let (mut sum, mut beta2, mut phi2) = measure(&g, pressure, &self.scale, &mut pairs, &mut partial);
+        let (mut sum, mut beta2, mut phi2) = measure(&g, pressure, &self.scale, rows, &mut partial);
         // The direction starts as the free gradient.
         let fill_free = |direction: &mut [Real], g: &[Real], x: &[Real], scale: &[Real]| {
             direction.par_iter_mut().enumerate().with_min_len(b).for_each(|(k, d)| *d = free(g, x, scale, k));
@@ -908,29 +971,27 @@ impl MatrixFree {
             }
             if beta2 <= PROPORTION * PROPORTION * phi2 {
                 // A conjugate gradient step on the free rows, as long as it stays feasible.
-                self.scaled_product(input, &direction, &mut scratch, &mut q);
+                self.scaled_product(input, &direction, &mut scratch, &mut q, rows);
                 products += 1;
-                let curvature = chunked_sum(n, &mut partial, |k| direction[k] * q[k]);
+                let [curvature, along] = rows.sums(&mut partial, |k| [direction[k] * q[k], g[k] * direction[k]]);
                 if curvature.is_nan() || curvature <= 0.0 {
                     // No curvature left (round-off at convergence): stop where we are.
                     break error;
                 }
-                let along = chunked_sum(n, &mut partial, |k| g[k] * direction[k]);
                 let step = along / curvature;
                 let scale = &self.scale;
                 // The largest feasible step: y − α d ≥ 0 where d > 0.
-                let feasible = pressure
-                    .par_iter()
-                    .zip(direction.par_iter())
-                    .zip(scale.par_iter())
-                    .with_min_len(b)
-                    .map(|((&x, &d), &s)| if s > 0.0 && d > 0.0 { s * x / d } else { Real::INFINITY })
-                    .reduce(|| Real::INFINITY, Real::min);
+                let x = &*pressure;
+                let feasible = rows.min(|k| {
+                    let (s, d) = (scale[k], direction[k]);
+                    if s > 0.0 && d > 0.0 { s * x[k] / d } else { Real::INFINITY }
+                });
                 if step <= feasible {
                     step_along(pressure, &direction, scale, &mut g, &q, step);
-                    (sum, beta2, phi2) = measure(&g, pressure, scale, &mut pairs, &mut partial);
+                    (sum, beta2, phi2) = measure(&g, pressure, scale, rows, &mut partial);
                     let x = &*pressure;
-                    let gamma = chunked_sum(n, &mut partial, |k| free(&g, x, scale, k) * q[k]) / curvature;
+                    let [gamma] = rows.sums(&mut partial, |k| [free(&g, x, scale, k) * q[k]]);
+                    let gamma = gamma / curvature;
                     direction
                         .par_iter_mut()
                         .enumerate()
@@ -949,9 +1010,9 @@ impl MatrixFree {
                             *x = (y - PROJECTED_STEP * phi).max(0.0) / s;
                         }
                     });
-                    self.scaled_gradient(input, pressure, &mut g, &mut q);
+                    self.scaled_gradient(input, pressure, &mut g, &mut q, rows);
                     products += 1;
-                    (sum, beta2, phi2) = measure(&g, pressure, &self.scale, &mut pairs, &mut partial);
+                    (sum, beta2, phi2) = measure(&g, pressure, &self.scale, rows, &mut partial);
                     fill_free(&mut direction, &g, pressure, &self.scale);
                 }
             } else {
@@ -961,22 +1022,21 @@ impl MatrixFree {
                 direction.par_iter_mut().enumerate().with_min_len(b).for_each(|(k, d)| {
                     *d = if scale[k] > 0.0 && x[k] <= 0.0 && g[k] < 0.0 { g[k] } else { 0.0 };
                 });
-                self.scaled_product(input, &direction, &mut scratch, &mut q);
+                self.scaled_product(input, &direction, &mut scratch, &mut q, rows);
                 products += 1;
-                let curvature = chunked_sum(n, &mut partial, |k| direction[k] * q[k]);
+                let [curvature] = rows.sums(&mut partial, |k| [direction[k] * q[k]]);
                 if curvature.is_nan() || curvature <= 0.0 {
                     break error;
                 }
                 let step = beta2 / curvature;
                 let scale = &self.scale;
                 step_along(pressure, &direction, scale, &mut g, &q, step);
-                (sum, beta2, phi2) = measure(&g, pressure, scale, &mut pairs, &mut partial);
+                (sum, beta2, phi2) = measure(&g, pressure, scale, rows, &mut partial);
                 fill_free(&mut direction, &g, pressure, scale);
             }
         };
         self.cg = [g, scratch, direction, q];
-        self.partial_error = partial;
-        self.partial_pairs = pairs;
+        self.partial = partial;
         (products, error)
     }
 }
@@ -995,10 +1055,17 @@ fn step_along(pressure: &mut [Real], direction: &[Real], scale: &[Real], g: &mut
 }
 
 impl PressureSolver for SemiImplicit {
-    fn solve(&mut self, input: &PressureInput<'_>, pressure: &mut [Real]) -> Result<PressureReport, PressureError> {
+    /// A split run (`spread`) takes only the consistent system (see
+    /// [`PressureSolver::unsplittable`]).
+    fn solve(
+        &mut self,
+        input: &PressureInput<'_>,
+        pressure: &mut [Real],
+        spread: Option<&mut dyn Spread>,
+    ) -> Result<PressureReport, PressureError> {
         if let System::Consistent { density_tolerance, max_iterations, iteration } = self.params.system {
             let (iterations, error) =
-                self.solve_consistent(input, pressure, density_tolerance, max_iterations, iteration);
+                self.solve_consistent(input, pressure, density_tolerance, max_iterations, iteration, spread);
             if !error.is_finite() || pressure.iter().any(|p| !p.is_finite()) {
                 return Err(PressureError::NotConverged(format!("consistent system: density error {error:.3e}")));
             }
@@ -1007,6 +1074,7 @@ impl PressureSolver for SemiImplicit {
                 input.kind.iter().zip(pressure.iter()).filter(|(k, p)| **k == Kind::Fluid && **p == 0.0).count();
             return Ok(PressureReport { iterations, relative_residual: error, n_free_surface });
         }
+        assert!(spread.is_none(), "the λ-Laplacian system is solved on one process only (`unsplittable`)");
         let n_free_surface = self.assembly.detect_free_surface(input, &self.params);
         self.assembly.assemble(input, &self.params, &mut self.divergence);
         let m = self.assembly.particle_of.len();
@@ -1076,6 +1144,15 @@ impl PressureSolver for SemiImplicit {
         self.params.policy()
     }
 
+    fn unsplittable(&self) -> Option<&'static str> {
+        match self.params.system {
+            System::Consistent { .. } => None,
+            System::Laplacian => Some(
+                "the λ-Laplacian pressure system (assembled and factorised whole; the default consistent system is split)",
+            ),
+        }
+    }
+
     fn heap_bytes(&self) -> usize {
         let real = std::mem::size_of::<Real>();
         let a = &self.assembly;
@@ -1104,10 +1181,13 @@ impl MatrixFree {
         pairs
             + self.active.capacity()
             + self.in_set.capacity()
-            + (self.diag.capacity() + self.rhs.capacity() + self.partial_error.capacity() + self.scale.capacity())
+            + (self.diag.capacity()
+                + self.rhs.capacity()
+                + self.row_error.capacity()
+                + self.partial.capacity()
+                + self.scale.capacity())
                 * real
             + self.displacement.capacity() * std::mem::size_of::<Vec2>()
             + self.cg.iter().map(|v| v.capacity() * real).sum::<usize>()
-            + self.partial_pairs.capacity() * std::mem::size_of::<(Real, Real)>()
     }
 }

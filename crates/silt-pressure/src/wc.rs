@@ -209,7 +209,14 @@ fn extrapolate_to_walls(
 }
 
 impl PressureSolver for WeaklyCompressible {
-    fn solve(&mut self, input: &PressureInput<'_>, pressure: &mut [Real]) -> Result<PressureReport, PressureError> {
+    /// An equation of state: each particle's pressure from its own and its neighbours' values,
+    /// the same on a split run (`_spread` is not needed).
+    fn solve(
+        &mut self,
+        input: &PressureInput<'_>,
+        pressure: &mut [Real],
+        _spread: Option<&mut dyn crate::Spread>,
+    ) -> Result<PressureReport, PressureError> {
         let n0 = input.stencil.reference.n0;
         let smoothed = self.smooth_density(input);
         let density = if smoothed { &self.smoothed_density[..] } else { input.rest_density };
@@ -247,6 +254,10 @@ impl PressureSolver for WeaklyCompressible {
 
     fn policy(&self) -> Policy {
         self.params.policy()
+    }
+
+    fn unsplittable(&self) -> Option<&'static str> {
+        None
     }
 
     fn heap_bytes(&self) -> usize {

@@ -13,6 +13,7 @@ const L0: Real = 0.01;
 struct Setup {
     positions: Vec<Vec2>,
     kind: Vec<Kind>,
+    search: NeighbourSearch,
     list: NeighbourList,
     weight: KernelWeight,
     reference: Reference,
@@ -41,7 +42,7 @@ fn block(nx: usize, ny: usize, wall_rows: usize) -> Setup {
     let mut list = NeighbourList::new();
     search.build(&positions, &mut list);
     let reference = Reference::from_lattice(&weight, L0);
-    Setup { positions, kind, list, weight, reference }
+    Setup { positions, kind, search, list, weight, reference }
 }
 
 fn stencil(s: &Setup) -> Stencil<'_, KernelWeight> {
@@ -52,6 +53,7 @@ fn stencil(s: &Setup) -> Stencil<'_, KernelWeight> {
 fn input<'a>(s: &'a Setup, n: &'a [Real], velocity: &'a [Vec2], density: &'a [Real], dt: Real) -> PressureInput<'a> {
     PressureInput {
         stencil: stencil(s),
+        order: s.search.cell_columns(),
         number_density: n,
         velocity,
         rest_density: density,
@@ -173,7 +175,7 @@ fn a_manufactured_solution_is_recovered_by_every_solver() {
         let params = PpeParams { system: System::Laplacian, solver, clamp_negative: false, ..PpeParams::default() };
         let mut ppe = SemiImplicit::new(params);
         let mut p = vec![0.0; n.len()];
-        let report = ppe.solve(&input, &mut p).unwrap();
+        let report = ppe.solve(&input, &mut p, None).unwrap();
         let scale = exact.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
         let worst = p.iter().zip(&exact).map(|(a, b)| (a - b).abs()).fold(0.0, Real::max);
         assert!(worst < 1e-8 * scale, "{solver:?}: worst error {worst} of {scale}, report {report:?}");
@@ -233,7 +235,7 @@ fn solve_consistent(input: &PressureInput<'_>, iteration: ConsistentIteration, t
         ..PpeParams::default()
     };
     let mut p = vec![0.0; input.kind.len()];
-    let report = SemiImplicit::new(params).solve(input, &mut p).unwrap();
+    let report = SemiImplicit::new(params).solve(input, &mut p, None).unwrap();
     assert!(report.relative_residual < tolerance, "{iteration:?}: {report:?}");
     (p, report.iterations)
 }
@@ -331,7 +333,7 @@ fn the_mixed_source_stops_a_block_falling_onto_its_wall_with_the_hydrostatic_gra
     };
     let mut ppe = SemiImplicit::new(params);
     let mut p = vec![0.0; n.len()];
-    let report = ppe.solve(&input, &mut p).unwrap();
+    let report = ppe.solve(&input, &mut p, None).unwrap();
     assert!(report.relative_residual < 1e-10, "{report:?}");
     let (rows, pairs) = row_and_pair_means(&s, &p, ny, 40.0 * L0, 56.0 * L0);
     // The gradient is read from the means over pairs of rows. Measured: 196.16, 196.14 and 196.02 Pa per
@@ -365,7 +367,7 @@ fn weakly_compressible_stiffness_changes_smoothly_across_a_density_interface() {
         density: Default::default(),
     });
     let mut p = vec![0.0; n.len()];
-    wc.solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p).unwrap();
+    wc.solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p, None).unwrap();
     let tait = |rho: Real| rho * c0 * c0 / 7.0 * (1.01_f64.powi(7) - 1.0);
     let mean_of_row = |r: usize| {
         let v: Vec<Real> = (0..n.len()).filter(|&i| row(i) == r).map(|i| p[i]).collect();
@@ -384,7 +386,7 @@ fn weakly_compressible_stiffness_changes_smoothly_across_a_density_interface() {
     assert!(rows[2] < heavy && rows[3] > light, "interface rows between the layers: {rows:?}");
     // One density: no smoothing, Tait's value everywhere.
     let uniform = vec![1000.0; n.len()];
-    wc.solve(&input(&s, &n, &velocity, &uniform, 1e-3), &mut p).unwrap();
+    wc.solve(&input(&s, &n, &velocity, &uniform, 1e-3), &mut p, None).unwrap();
     assert!(p.iter().all(|&x| (x - light).abs() < 1e-9 * light));
 }
 
@@ -411,7 +413,7 @@ fn weakly_compressible_walls_carry_the_fluid_pressure_plus_the_hydrostatic_step(
     let velocity = vec![Vec2::zeros(); n.len()];
     let density = vec![rho; n.len()];
     let mut p = vec![0.0; n.len()];
-    wc.solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p).unwrap();
+    wc.solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p, None).unwrap();
     let mut checked = 0;
     for (i, &p_i) in p.iter().enumerate() {
         let x = s.positions[i].x;
@@ -430,7 +432,7 @@ fn weakly_compressible_walls_carry_the_fluid_pressure_plus_the_hydrostatic_step(
     // it was set so; it differs from the extrapolation once the wall sees a thin or moving layer.
     let own = WcParams { wall_pressure: silt_pressure::WallPressure::NumberDensity, ..wc_params };
     let mut p_own = vec![0.0; n.len()];
-    WeaklyCompressible::new(own).solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p_own).unwrap();
+    WeaklyCompressible::new(own).solve(&input(&s, &n, &velocity, &density, 1e-3), &mut p_own, None).unwrap();
     let i = (0..n.len()).find(|&i| s.kind[i] == Kind::Wall && s.positions[i].x > 8.0 * L0).unwrap();
     assert!((p_own[i] - rho * g * depth(i)).abs() < 1e-6 * p_own[i]);
     assert!(p_own.iter().zip(&s.kind).all(|(p, k)| *k != Kind::Dummy || *p == 0.0), "dummies 0 there");

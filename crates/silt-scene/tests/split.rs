@@ -9,8 +9,12 @@ use silt_scene::{Scene, load};
 use std::path::Path;
 
 fn scene(case: &str, spacing: f64) -> Scene {
+    scene_under(case, spacing, Method::Wc)
+}
+
+fn scene_under(case: &str, spacing: f64, method: Method) -> Scene {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../cases").join(case);
-    load(&path).unwrap().with_pressure_method(Method::Wc).unwrap().with_particle_spacing(spacing)
+    load(&path).unwrap().with_pressure_method(method).unwrap().with_particle_spacing(spacing)
 }
 
 /// Every column of every particle, by id.
@@ -141,4 +145,44 @@ fn a_long_implicit_solve_split_over_ranks_is_bit_identical() {
     let halo_columns = halo.split().unwrap().halo_columns();
     assert!(iterations > 2 * halo_columns, "{iterations} iterations, {halo_columns} halo columns");
     compare_scene("submarine_landslide.ron (viscous water)", &scene, 60, &[2], false);
+}
+
+/// The PPE dam break (the consistent system by relaxed Jacobi sweeps, the defaults): each sweep
+/// refreshes the pressure's halo and sums the density error over the processes' columns, so
+/// the sweep counts and every pressure are one process's, to the bit, on 2, 3 and 4 ranks, with
+/// the front crossing slabs.
+#[test]
+fn the_ppe_dam_break_split_over_ranks_is_bit_identical() {
+    let scene = scene_under("dam_break.ron", 0.04, Method::Ppe);
+    compare_scene("dam_break.ron (PPE)", &scene, 600, &[2, 3, 4], true);
+}
+
+/// The PPE's two Krylov iterations split: the landslide's MPRGP (its scene's `ppe`: the mixed
+/// source, tolerance 1e-5; feasible steps are minima over the processes) and the restarted
+/// conjugate gradient on the dam break. The same bits on 2 ranks as on one.
+#[test]
+fn the_ppe_krylov_iterations_split_over_ranks_are_bit_identical() {
+    let landslide = scene_under("submarine_landslide.ron", 0.03, Method::Ppe);
+    compare_scene("submarine_landslide.ron (PPE, MPRGP)", &landslide, 150, &[2], false);
+    let mut dam_break = scene_under("dam_break.ron", 0.04, Method::Ppe);
+    let silt_pressure::PressureScheme::Implicit(params) = &mut dam_break.pressure else { panic!("a PPE scene") };
+    params.system = silt_pressure::System::Consistent {
+        density_tolerance: 1e-4,
+        max_iterations: 200,
+        iteration: silt_pressure::ConsistentIteration::ConjugateGradient,
+    };
+    compare_scene("dam_break.ron (PPE, conjugate gradient)", &dam_break, 200, &[2], false);
+}
+
+/// What a split run cannot take is refused at setup with the reason: the λ-Laplacian system.
+#[test]
+fn the_assembled_ppe_system_is_refused_on_a_split_run() {
+    let mut scene = scene_under("dam_break.ron", 0.1, Method::Ppe);
+    let silt_pressure::PressureScheme::Implicit(params) = &mut scene.pressure else { panic!("a PPE scene") };
+    params.system = silt_pressure::System::Laplacian;
+    // Its eq. 4 gradient takes no artificial viscosity.
+    scene.physics.artificial_viscosity = silt_scene::ArtificialViscosity::Off;
+    let refused = scene.build().unwrap().simulation.split_over(Box::new(silt_parallel::OneProcess));
+    let message = refused.err().expect("refused").to_string();
+    assert!(message.contains("λ-Laplacian"), "{message}");
 }

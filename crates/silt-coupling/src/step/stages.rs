@@ -620,6 +620,7 @@ impl Simulation {
                 weight: self.weight,
                 reference: self.params.reference,
             },
+            order: self.search.cell_columns(),
             number_density: if self.modules.continuity.is_some() {
                 &self.particles.evolved_number_density
             } else {
@@ -639,7 +640,8 @@ impl Simulation {
                 .then(|| self.phases[0].rest_density),
             prescribed,
         };
-        let solved = self.pressure.solve(&input, &mut pressure);
+        let spread = self.split.as_mut().map(|s| s as &mut dyn silt_pressure::Spread);
+        let solved = self.pressure.solve(&input, &mut pressure, spread);
         self.particles.pressure = pressure;
         solved.map_err(|e| Divergence {
             step: self.step,

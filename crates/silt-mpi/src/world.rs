@@ -98,8 +98,10 @@ impl Processes for World {
         incoming[me].clone_from(&outgoing[me]);
         // Non-blocking sends to the ranks with something to receive, blocking receives from
         // those with something to send; one message per pair and call (MPI keeps their order).
+        // A slab has two neighbours: their pending sends are held inline, with no allocation
+        // (a PPE step makes one such exchange per sweep).
         rsmpi::request::scope(|scope| {
-            let mut sends = Vec::new();
+            let mut sends: smallvec::SmallVec<[_; 4]> = smallvec::SmallVec::new();
             for (to, out) in outgoing.iter().enumerate() {
                 if to != me && !out.is_empty() {
                     let request = self.world.process_at_rank(to as rsmpi::Rank).immediate_send(scope, &out[..]);

@@ -55,14 +55,6 @@ use std::time::Instant;
 /// process whose slab holds its build column, which may be a column from where it is now.
 pub const HALO_MARGIN: usize = 2;
 
-/// Columns of halo the PPE's consistent solve adds to the step's chain. The solve reads, for a
-/// row, its neighbours' displacements, each from that neighbour's pairs: positions two columns
-/// out, where the weakly compressible step's extrapolated wall pressure reads one. Its vectors'
-/// halos are refreshed before each product and the pressure's after the solve, so the sweeps
-/// do not eat into the halo one by one. One column would do by this count; the second is a
-/// margin, since a halo too shallow shows as differing bits, not as a failure.
-pub const PPE_EXTRA_COLUMNS: usize = 2;
-
 /// Wall-clock seconds a process of a split run spent in its exchanges so far, by kind (the
 /// communication a split run adds to the step; the halo's redundant work is not in it).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]

@@ -363,8 +363,7 @@ impl Simulation {
         ) {
             return Err(SetupError::NotSplittable(what));
         }
-        let semi_implicit = self.pressure_method() == Method::Ppe;
-        let stages = self.modules.neighbour_stages() + split::PPE_EXTRA_COLUMNS * usize::from(semi_implicit);
+        let stages = self.modules.neighbour_stages() + self.pressure.extra_halo_columns();
         let (split, keep) = Split::new(processes, &self.search, &self.scratch.built_at, stages)
             .map_err(|e| SetupError::NotSplittable(e.to_string()))?;
         // Each process's counts start from its own particles: only the first keeps the totals
@@ -491,9 +490,8 @@ impl Simulation {
         self.mark_owned();
     }
 
-    /// On a split run, the pressure report's count of free-surface particles (under WC, the
-    /// only method a split run takes: fluid at zero pressure) over every process's own columns,
-    /// not over its store, halo copies included.
+    /// On a split run, the pressure report's count of free-surface particles (fluid at zero
+    /// pressure) over every process's own columns, not over its store, halo copies included.
     fn count_free_surface_over_processes(&mut self, report: &mut PressureReport) {
         let Some(split) = &mut self.split else { return };
         let order = self.search.cell_columns();

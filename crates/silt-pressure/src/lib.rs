@@ -127,7 +127,14 @@ pub trait PressureSolver: Send {
     /// system, say). A method that reads only a particle's neighbours, or takes every sum and
     /// neighbour value of a global iteration through its [`Spread`], returns `None`.
     fn unsplittable(&self) -> Option<&'static str> {
-        Some("this pressure method takes no split run")
+        Some("a pressure method that takes no split run")
+    }
+
+    /// Columns of halo a split run needs for this method's solve beyond the step's chain of
+    /// neighbour-reading stages, which counts one for the pressure (the weakly compressible
+    /// method's extrapolated wall pressure). 0 unless the solve reads further out.
+    fn extra_halo_columns(&self) -> usize {
+        0
     }
 
     /// How the rest of the step treats this method (see [`Policy`]).

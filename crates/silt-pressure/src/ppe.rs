@@ -1144,6 +1144,15 @@ impl PressureSolver for SemiImplicit {
         self.params.policy()
     }
 
+    /// The consistent solve reads, for a row, its neighbours' displacements, each from that
+    /// neighbour's pairs: positions two columns out, one more than the chain counts for the
+    /// pressure. Its vectors' halos are refreshed before each product and the pressure's after
+    /// the solve, so the sweeps do not eat into the halo one by one. The second column is a
+    /// margin: a halo too shallow shows as differing bits, not as a failure.
+    fn extra_halo_columns(&self) -> usize {
+        2
+    }
+
     fn unsplittable(&self) -> Option<&'static str> {
         match self.params.system {
             System::Consistent { .. } => None,

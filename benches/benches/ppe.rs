@@ -35,6 +35,7 @@ fn ppe(c: &mut Criterion) {
             gravity: silt_math::vec2(0.0, -9.81),
             uniform_density: None,
             prescribed: None,
+            applied_gradient: None,
         };
         let label = format!("{}k", n / 1000);
         group.throughput(Throughput::Elements(p.len() as u64));

@@ -126,6 +126,37 @@ fn default_shift_surface() -> Real {
     0.95
 }
 
+/// How the fractional step of METHOD.md §4 shares the pressure gradient between the predictor
+/// and the correction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PressureSplitting {
+    /// The paper's: the predictor takes `−(1 − α)∇p^k`, the correction `−α∇p^{k+1}`
+    /// (α = 1: a pressure-free predictor, Chorin's projection).
+    Relaxed {
+        /// α ∈ [0, 1], the share of the new pressure's gradient.
+        alpha: Real,
+    },
+    /// Incremental (Goda 1979; van Kan 1986): the predictor takes the whole `−∇p^k`, at x^k, and
+    /// the correction only the change, `−(∇p^{k+1} − ∇p^k)`, the new gradient at x*. The step's
+    /// velocity still gets the whole `−∇p^{k+1}`, but x* already carries the last pressure, so
+    /// that n* and u*, which the new pressure is computed from, are not those of a step without
+    /// pressure. The pressure-free predictor's splitting error put the granular collapse heights
+    /// 15–30 % below the scaling law at the usual step, falling only with Δt (issue 14). A PPE
+    /// solves for the whole `p^{k+1}` with the applied gradient in its source
+    /// ([`silt_pressure::PressureInput::applied_gradient`]).
+    Incremental,
+}
+
+impl PressureSplitting {
+    /// The share of `∇p^{k+1}` the correction takes on top of what the predictor applied.
+    pub fn correction_share(self) -> Real {
+        match self {
+            PressureSplitting::Relaxed { alpha } => alpha,
+            PressureSplitting::Incremental => 1.0,
+        }
+    }
+}
+
 /// Numerical and physical parameters of a run. No `Default`: the scene decides.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Params {
@@ -140,9 +171,9 @@ pub struct Params {
     /// Gravity rises smoothly from 0 over this time [s], if set, so that a resting column
     /// settles without a pressure shock.
     pub gravity_ramp_time: Option<Real>,
-    /// Relaxation factor α ∈ [0, 1] of the fractional step: the share of the new pressure gradient
-    /// in the correction (1: fully from p^{k+1}).
-    pub relaxation: Real,
+    /// How the fractional step shares the pressure gradient between its predictor and its
+    /// correction.
+    pub splitting: PressureSplitting,
     /// The discrete pressure gradient.
     pub pressure_gradient: PressureGradient,
     /// Monaghan artificial viscosity, if on (conservative gradient only).
@@ -222,6 +253,9 @@ pub enum SetupError {
     /// The pore-pressure module cannot run as given.
     #[error("pore pressure: {0}")]
     PorePressure(String),
+    /// The pressure method cannot take the chosen splitting.
+    #[error("pressure splitting: {0}")]
+    Splitting(String),
     /// The scene cannot run split over several processes (yet).
     #[error("this scene cannot run on several processes: it has {0}")]
     NotSplittable(String),

@@ -20,7 +20,10 @@ mod split;
 mod step;
 mod viscous;
 
-pub use config::{ArtificialViscositySettings, BodyState, Params, Phase, SetupError, ShiftingSettings, TimeStepLimits};
+pub use config::{
+    ArtificialViscositySettings, BodyState, Params, Phase, PressureSplitting, SetupError, ShiftingSettings,
+    TimeStepLimits,
+};
 pub use friction::FrictionPressure;
 pub use health::{Divergence, DivergenceReason, HealthLimits, StepStats};
 pub use open::{InflowVelocity, OpenBoundary};

@@ -4,7 +4,7 @@
 
 mod stages;
 
-use crate::config::{BodyState, Params, Phase, SetupError};
+use crate::config::{BodyState, Params, Phase, PressureSplitting, SetupError};
 use crate::health::{Divergence, StepStats};
 use crate::open::{OpenBoundaries, OpenBoundary};
 use crate::outflow::{Bounds, OpenSides};
@@ -186,6 +186,9 @@ impl Simulation {
         }
         if let Some(what) = compiled_out_module(&params, &phases) {
             return Err(SetupError::ModuleCompiledOut(what.to_string()));
+        }
+        if let (PressureSplitting::Incremental, Some(why)) = (params.splitting, pressure.incremental_unsupported()) {
+            return Err(SetupError::Splitting(why.to_string()));
         }
         let modules = Modules::new(&params, &phases, &pressure.policy())?;
         let mut particles = particles;

@@ -56,7 +56,7 @@ fn column_with(gate: Option<Motion>, gradient: PressureGradient, turbulence: Opt
         reference: Reference::from_lattice(&Kernel::Koshizuka1996.with_radius(r_e), L0),
         gravity: vec2(0.0, -9.81),
         gravity_ramp_time: None,
-        relaxation: 1.0,
+        splitting: silt_coupling::PressureSplitting::Relaxed { alpha: 1.0 },
         pressure_gradient: gradient,
         artificial_viscosity: Some(ArtificialViscositySettings {
             coefficient: 0.05,

@@ -44,6 +44,12 @@ pub struct PressureInput<'a> {
     /// (from its materials), which spares a solver the scan for a second density; `None` when
     /// they differ or it is not known.
     pub uniform_density: Option<Real>,
+    /// The pressure gradient [Pa/m] the predictor already applied to `u*` and `x*`, per particle
+    /// (the incremental splitting: the correction then applies `∇p^{k+1}` less this); `None`:
+    /// the predictor applied none of `p^{k+1}`'s gradient. An equation of state does not need it;
+    /// a projection puts its effect on n* into the source, since the correction's displacement
+    /// is the new gradient less this one.
+    pub applied_gradient: Option<&'a [Vec2]>,
     /// Pressure [Pa] held fixed where the entry is finite (an outlet buffer under a given water
     /// level: a Dirichlet condition), NaN where the solver decides; `None`: nowhere.
     pub prescribed: Option<&'a [Real]>,
@@ -128,6 +134,13 @@ pub trait PressureSolver: Send {
     /// neighbour value of a global iteration through its [`Spread`], returns `None`.
     fn unsplittable(&self) -> Option<&'static str> {
         Some("a pressure method that takes no split run")
+    }
+
+    /// Why this method cannot take an [`PressureInput::applied_gradient`] (the incremental
+    /// splitting), if it cannot. `None` by default: a method that computes the pressure from the
+    /// predicted state alone (an equation of state) needs nothing of it.
+    fn incremental_unsupported(&self) -> Option<&'static str> {
+        None
     }
 
     /// Columns of halo a split run needs for this method's solve beyond the step's chain of

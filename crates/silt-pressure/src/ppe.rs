@@ -692,18 +692,31 @@ impl SemiImplicit {
             Source::DensityInvariance => (false, gamma, 0.5),
             Source::Mixed { density_weight } => (true, gamma * density_weight, 1.0),
         };
+        // With an applied gradient g (the incremental splitting), the correction displaces
+        // fluid by −Δt² (∇p − g)/ρ, not −Δt² ∇p/ρ = −Δt² κ W Dᵀp: the source gains `D (W g) / κ`,
+        // W g the displacement per Δt² that the correction takes back.
+        let mut applied = std::mem::take(&mut mf.displacement);
+        if let Some(gradient) = input.applied_gradient {
+            applied.resize(n, Vec2::zeros());
+            applied.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(i, out)| {
+                *out = if input.kind[i] == Kind::Fluid { gradient[i] / input.rest_density[i] } else { Vec2::zeros() };
+            });
+        }
         let mut rhs = std::mem::take(&mut mf.rhs);
         rhs.resize(n, 0.0);
         let (blocks, active) = (&*mf, &mf.active);
+        let applied_ref = input.applied_gradient.map(|_| applied.as_slice());
         rhs.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(i, out)| {
             *out = if active[i] {
                 let rate = if with_rate { dt * blocks.rate_at(i, input.velocity) } else { 0.0 };
-                (rate + density_weight * (input.number_density[i] - n0)) / (kappa * dt * dt)
+                let taken_back = applied_ref.map_or(0.0, |d| blocks.divergence_at(i, d) / kappa);
+                (rate + density_weight * (input.number_density[i] - n0)) / (kappa * dt * dt) + taken_back
             } else {
                 0.0
             };
         });
         mf.rhs = rhs;
+        mf.displacement = applied;
         // Warm start; inactive particles at 0 (or their prescribed pressure).
         for (i, (p, &active)) in pressure.iter_mut().zip(&mf.active).enumerate() {
             *p = if active { warm_start * p.max(0.0) } else { input.prescribed_at(i).unwrap_or(0.0) };
@@ -1149,6 +1162,15 @@ impl PressureSolver for SemiImplicit {
     /// pressure. Its vectors' halos are refreshed before each product and the pressure's after
     /// the solve, so the sweeps do not eat into the halo one by one. The second column is a
     /// margin: a halo too shallow shows as differing bits, not as a failure.
+    fn incremental_unsupported(&self) -> Option<&'static str> {
+        match self.params.system {
+            System::Consistent { .. } => None,
+            System::Laplacian => Some(
+                "the λ-Laplacian system has no incremental form here: use the `Consistent` system or the `Relaxed` splitting",
+            ),
+        }
+    }
+
     fn extra_halo_columns(&self) -> usize {
         2
     }

@@ -62,6 +62,7 @@ fn input<'a>(s: &'a Setup, n: &'a [Real], velocity: &'a [Vec2], density: &'a [Re
         gravity: silt_math::vec2(0.0, -9.81),
         uniform_density: None,
         prescribed: None,
+        applied_gradient: None,
     }
 }
 
@@ -308,6 +309,19 @@ fn mprgp_finds_where_the_fluid_carries_no_pressure() {
     assert!(products < sweeps, "MPRGP {products} products, Jacobi {sweeps} sweeps");
 }
 
+/// The consistent system with the mixed source (γ = 0.05), by conjugate gradient to `tolerance`.
+fn mixed_source_by_cg(tolerance: Real) -> PpeParams {
+    PpeParams {
+        system: System::Consistent {
+            density_tolerance: tolerance,
+            max_iterations: 50000,
+            iteration: ConsistentIteration::ConjugateGradient,
+        },
+        source: Source::Mixed { density_weight: 0.05 },
+        ..PpeParams::default()
+    }
+}
+
 #[test]
 fn the_mixed_source_stops_a_block_falling_onto_its_wall_with_the_hydrostatic_gradient() {
     // A block on the lattice (n* = n0 inside) whose velocity after the prediction is gravity's
@@ -322,15 +336,7 @@ fn the_mixed_source_stops_a_block_falling_onto_its_wall_with_the_hydrostatic_gra
         s.kind.iter().map(|k| if *k == Kind::Fluid { vec2(0.0, -g * dt) } else { Vec2::zeros() }).collect();
     let density = vec![rho; n.len()];
     let input = input(&s, &n, &velocity, &density, dt);
-    let params = PpeParams {
-        system: System::Consistent {
-            density_tolerance: 1e-10,
-            max_iterations: 50000,
-            iteration: ConsistentIteration::ConjugateGradient,
-        },
-        source: Source::Mixed { density_weight: 0.05 },
-        ..PpeParams::default()
-    };
+    let params = mixed_source_by_cg(1e-10);
     let mut ppe = SemiImplicit::new(params);
     let mut p = vec![0.0; n.len()];
     let report = ppe.solve(&input, &mut p, None).unwrap();
@@ -436,4 +442,37 @@ fn weakly_compressible_walls_carry_the_fluid_pressure_plus_the_hydrostatic_step(
     let i = (0..n.len()).find(|&i| s.kind[i] == Kind::Wall && s.positions[i].x > 8.0 * L0).unwrap();
     assert!((p_own[i] - rho * g * depth(i)).abs() < 1e-6 * p_own[i]);
     assert!(p_own.iter().zip(&s.kind).all(|(p, k)| *k != Kind::Dummy || *p == 0.0), "dummies 0 there");
+}
+
+#[test]
+fn the_incremental_solve_finds_the_pressure_of_the_plain_one_when_its_gradient_is_taken_back() {
+    // The falling block of the mixed-source test, predicted once without pressure (plain) and
+    // once with the whole gradient of a last pressure p^k already applied (incremental:
+    // u*' = u* − Δt ∇p^k/ρ, the source told of ∇p^k). The correction then applies ∇p − ∇p^k,
+    // so that both end with the same velocity only if the incremental solve finds the plain
+    // solve's pressure: its system differs from the plain one by exactly the applied term.
+    let (nx, ny) = (48, 8);
+    let (s, n) = smooth_block(nx, ny);
+    let (rho, g, dt) = (1000.0, 9.81, 1e-3);
+    let fluid: Vec<bool> = s.kind.iter().map(|k| *k == Kind::Fluid).collect();
+    let velocity: Vec<Vec2> = fluid.iter().map(|&f| if f { vec2(0.0, -g * dt) } else { Vec2::zeros() }).collect();
+    let density = vec![rho; n.len()];
+    let params = mixed_source_by_cg(1e-12);
+    let mut plain = vec![0.0; n.len()];
+    SemiImplicit::new(params).solve(&input(&s, &n, &velocity, &density, dt), &mut plain, None).unwrap();
+    // A last pressure unlike the answer (hydrostatic of a column 1.5 times as deep, on the walls
+    // too), so that the applied term carries weight.
+    let top = (ny + 3) as Real * L0;
+    let last: Vec<Real> = s.positions.iter().map(|x| 1.5 * rho * g * (top - x.y).max(0.0)).collect();
+    let carries: Vec<bool> = s.kind.iter().map(|k| *k != Kind::Dummy).collect();
+    let mut applied = vec![Vec2::zeros(); n.len()];
+    silt_operators::gradient_conservative_rows(&stencil(&s), &last, &carries, None, Some(&fluid), &mut applied);
+    let predicted: Vec<Vec2> = (0..n.len()).map(|k| velocity[k] - applied[k] * (dt / rho)).collect();
+    let mut incremental = last.clone();
+    let input = PressureInput { applied_gradient: Some(&applied), ..input(&s, &n, &predicted, &density, dt) };
+    SemiImplicit::new(params).solve(&input, &mut incremental, None).unwrap();
+    let peak = plain.iter().copied().fold(0.0, Real::max);
+    let off = plain.iter().zip(&incremental).map(|(a, b)| (a - b).abs()).fold(0.0, Real::max) / peak;
+    assert!(peak > 0.5 * rho * g * ny as Real * L0, "the plain solve holds the block: peak {peak} Pa");
+    assert!(off < 1e-6, "the incremental pressure is {off} of the peak from the plain one");
 }

@@ -352,7 +352,10 @@ impl Scene {
             reference,
             gravity: vec2(self.gravity.0, self.gravity.1),
             gravity_ramp_time: self.gravity_ramp_time,
-            relaxation: self.relaxation,
+            splitting: match self.splitting {
+                crate::Splitting::Relaxed => silt_coupling::PressureSplitting::Relaxed { alpha: self.relaxation },
+                crate::Splitting::Incremental => silt_coupling::PressureSplitting::Incremental,
+            },
             pressure_gradient: self.effective_pressure_gradient(),
             artificial_viscosity: self.physics.artificial_viscosity.settings(),
             shifting: self.physics.shifting.settings(),

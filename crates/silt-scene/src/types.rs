@@ -53,9 +53,14 @@ pub struct Scene {
     /// scene whose `pressure` is `Implicit` they are given there instead.
     #[serde(default)]
     pub ppe: Option<PpeParams>,
-    /// Relaxation factor α ∈ [0, 1] of the fractional step (default 1).
+    /// Relaxation factor α ∈ [0, 1] of the fractional step (default 1), under the `Relaxed`
+    /// splitting.
     #[serde(default = "default_relaxation")]
     pub relaxation: f64,
+    /// How the fractional step shares the pressure gradient between predictor and correction
+    /// (default `Relaxed`, the paper's).
+    #[serde(default)]
+    pub splitting: Splitting,
     /// Discrete pressure gradient (default: `Conservative` with weakly compressible pressure,
     /// `MinStabilised`, the paper's eq. 4, with the semi-implicit solve, where the conservative
     /// form's pressure is noisy).
@@ -90,6 +95,20 @@ fn default_gravity() -> Point {
 }
 fn default_relaxation() -> f64 {
     1.0
+}
+
+/// How the fractional step shares the pressure gradient between its predictor and correction
+/// (`silt_coupling::PressureSplitting`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Splitting {
+    /// The paper's: the predictor takes `(1 − α)` of the last pressure's gradient (none at the
+    /// default α = 1), the correction `α` of the new one.
+    #[default]
+    Relaxed,
+    /// The predictor takes the whole last pressure's gradient and the correction only its
+    /// change (the incremental projection): what the new pressure is computed from then already
+    /// carries the pressure. Needs α = 1 and, with the PPE, the `Consistent` system.
+    Incremental,
 }
 
 /// The fluid domain box [m].
@@ -935,7 +954,7 @@ impl Scene {
                 }
             }
             PressureScheme::Implicit(p) => {
-                check_ppe(&p, "pressure", out);
+                check_ppe(&p, "pressure", self.splitting, out);
                 if self.ppe.is_some() {
                     out.push(Invalid::new(
                         "ppe",
@@ -945,7 +964,7 @@ impl Scene {
             }
         }
         if let (Some(p), PressureScheme::WeaklyCompressible(_)) = (&self.ppe, &self.pressure) {
-            check_ppe(p, "ppe", out);
+            check_ppe(p, "ppe", self.splitting, out);
         }
         if let FrictionPressureChoice::Effective { pore_fluid } = &self.physics.friction_pressure
             && !self.fluids.iter().any(|f| &f.name == pore_fluid)
@@ -1043,6 +1062,15 @@ impl Scene {
         }
         if !(0.0..=1.0).contains(&self.relaxation) {
             out.push(Invalid::new("relaxation", format!("α must lie in [0, 1] (got {})", self.relaxation)));
+        }
+        if self.splitting == Splitting::Incremental && self.relaxation != 1.0 {
+            out.push(Invalid::new(
+                "relaxation",
+                format!(
+                    "α = {} shares the pressure of the `Relaxed` splitting; the `Incremental` one takes the whole last gradient: remove `relaxation` or set `splitting: Relaxed`",
+                    self.relaxation
+                ),
+            ));
         }
         let ts = &self.time_step;
         for (field, value) in [("time_step.cfl", ts.cfl), ("time_step.flow_cfl", ts.flow_cfl)] {
@@ -1168,7 +1196,13 @@ impl Scene {
 }
 
 /// The checks of semi-implicit parameters given under `field`.
-fn check_ppe(p: &PpeParams, field: &str, out: &mut Vec<Invalid>) {
+fn check_ppe(p: &PpeParams, field: &str, splitting: Splitting, out: &mut Vec<Invalid>) {
+    if splitting == Splitting::Incremental && p.system == silt_pressure::System::Laplacian {
+        out.push(Invalid::new(
+            format!("{field}.system"),
+            "the λ-Laplacian system has no incremental form: use the `Consistent` system or `splitting: Relaxed`",
+        ));
+    }
     if let silt_pressure::System::Consistent { density_tolerance, max_iterations, .. } = p.system
         && (!(density_tolerance > 0.0 && density_tolerance < 1.0) || max_iterations == 0)
     {

@@ -1,6 +1,7 @@
 //! Pairwise forces: in a periodic strip without walls or gravity, the total momentum of a
 //! fluid stirred at random is conserved to round-off by every term of the step (pressure under
-//! both methods, the δ-MPS continuity equation, artificial viscosity, viscosity; two densities).
+//! both methods and both splittings, the δ-MPS continuity equation, artificial viscosity,
+//! viscosity; two densities).
 
 use silt_math::{Real, Vec2};
 use silt_particles::Kind;
@@ -41,10 +42,18 @@ fn momentum(sim: &silt_coupling::Simulation) -> (Vec2, Real) {
 fn a_stirred_periodic_strip_keeps_its_momentum() {
     // WC with the number density from the positions, WC with the continuity equation (δ-MPS),
     // and the PPE.
+    // Each also under the incremental splitting, whose predictor and correction both take
+    // pair-antisymmetric gradients.
     let delta = SCENE.replace("Given(20.0))", "Given(20.0), density: Continuity(diffusion: 0.1))");
-    for (name, source, method) in
-        [("wc", SCENE, Method::Wc), ("wc δ-MPS", delta.as_str(), Method::Wc), ("ppe", SCENE, Method::Ppe)]
-    {
+    let incremental = SCENE.replace("    walls: [],", "    walls: [],\n    splitting: Incremental,");
+    assert_ne!(incremental, SCENE);
+    for (name, source, method) in [
+        ("wc", SCENE, Method::Wc),
+        ("wc δ-MPS", delta.as_str(), Method::Wc),
+        ("ppe", SCENE, Method::Ppe),
+        ("wc incremental", incremental.as_str(), Method::Wc),
+        ("ppe incremental", incremental.as_str(), Method::Ppe),
+    ] {
         let scene = parse(source, Path::new("stirred_strip.ron")).unwrap().with_pressure_method(method).unwrap();
         let mut sim = scene.build().unwrap().simulation;
         // A deterministic stir of about 0.3 m/s in each component; the energy check, which

@@ -206,3 +206,25 @@ fn the_pore_pressure_module_is_listed_and_its_mistakes_are_named() {
     assert_eq!(e.field.as_deref(), Some("probes[1]"), "{e}");
     assert!(e.message.contains("needs physics.pore_pressure"), "{}", e.message);
 }
+
+#[test]
+fn the_incremental_splitting_refuses_what_it_cannot_take_by_field() {
+    let text = dam_break_text();
+    let with =
+        |extra: &str| text.replace("    splitting: Incremental,", &format!("    splitting: Incremental,\n{extra}"));
+    assert_ne!(with(""), text.replace("splitting: Incremental,", ""), "the dam break is incremental");
+    // α shares the pressure of the relaxed splitting only.
+    let e = parse_err(&with("    relaxation: 0.5,"));
+    assert_eq!(e.field.as_deref(), Some("relaxation"), "{e}");
+    assert!(e.message.contains("splitting: Relaxed"), "{}", e.message);
+    // The λ-Laplacian PPE has no incremental form.
+    let e = parse_err(&with("    ppe: Some(system: Laplacian),"));
+    assert_eq!(e.field.as_deref(), Some("ppe.system"), "{e}");
+    assert!(e.message.contains("λ-Laplacian"), "{}", e.message);
+    // The relaxed splitting takes both.
+    let relaxed = text.replace(
+        "splitting: Incremental,",
+        "splitting: Relaxed,\n    relaxation: 0.5,\n    ppe: Some(system: Laplacian),",
+    );
+    parse(&relaxed, Path::new("test.ron")).unwrap();
+}

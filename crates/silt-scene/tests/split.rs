@@ -180,7 +180,8 @@ fn the_assembled_ppe_system_is_refused_on_a_split_run() {
     let mut scene = scene_under("dam_break.ron", 0.1, Method::Ppe);
     let silt_pressure::PressureScheme::Implicit(params) = &mut scene.pressure else { panic!("a PPE scene") };
     params.system = silt_pressure::System::Laplacian;
-    // Its eq. 4 gradient takes no artificial viscosity.
+    // It has no incremental form, and its eq. 4 gradient takes no artificial viscosity.
+    scene.splitting = silt_scene::Splitting::Relaxed;
     scene.physics.artificial_viscosity = silt_scene::ArtificialViscosity::Off;
     let refused = scene.build().unwrap().simulation.split_over(Box::new(silt_parallel::OneProcess));
     let message = refused.err().expect("refused").to_string();

@@ -3,7 +3,7 @@
 //! the parameters, and a stage the scene did not switch on returns at once.
 
 use super::{MIN_ROWS, Simulation};
-use crate::config::{Params, Phase, SetupError, ShiftingSettings};
+use crate::config::{Params, Phase, PressureSplitting, SetupError, ShiftingSettings};
 use crate::friction::{FrictionPressure, FrictionScratch, friction_pressure};
 use crate::health::{Divergence, DivergenceReason, Figures, StepStats};
 use crate::pore::{Compaction, PoreSettings, PoreSolver, PoreSystem};
@@ -520,7 +520,7 @@ impl Simulation {
     }
 
     /// Stage 3, predict: `û = u + Δt (g + f/ρ)` with `f` the explicit viscous term plus
-    /// `−(1 − α)∇p^k` when α < 1, or, with the implicit viscous solve switched on, `f` without
+    /// `−(1 − α)∇p^k` when α < 1 (the whole `−∇p^k` with the incremental splitting), or, with the implicit viscous solve switched on, `f` without
     /// viscosity and then `ρ u* − Δt ∇·(μ∇u*) = ρ û`; `x* = x + Δt u*` for all particles (moving
     /// gates move). Returns the implicit solve's iterations (0 when explicit).
     pub(super) fn predict(&mut self, dt: Real, gravity: Vec2) -> usize {
@@ -537,12 +537,17 @@ impl Simulation {
                 &mut force,
             );
         }
-        let alpha = self.params.relaxation;
-        if alpha < 1.0 {
+        // The share of ∇p^k the predictor takes; the incremental splitting keeps the vector, which
+        // the correction and a projection's source then take back.
+        let predictor_share = match self.params.splitting {
+            PressureSplitting::Relaxed { alpha } => 1.0 - alpha,
+            PressureSplitting::Incremental => 1.0,
+        };
+        if predictor_share > 0.0 {
             let mut grad = std::mem::take(&mut self.scratch.gradient);
             grad.resize(n, Vec2::zeros());
             self.pressure_gradient(&mut grad);
-            force.par_iter_mut().zip(grad.par_iter()).for_each(|(f, g)| *f -= g * (1.0 - alpha));
+            force.par_iter_mut().zip(grad.par_iter()).for_each(|(f, g)| *f -= g * predictor_share);
             self.scratch.gradient = grad;
         }
         let iterations = match self.modules.implicit_viscosity.take() {
@@ -639,6 +644,8 @@ impl Simulation {
                 .all(|ph| ph.rest_density == self.phases[0].rest_density)
                 .then(|| self.phases[0].rest_density),
             prescribed,
+            applied_gradient: (self.params.splitting == PressureSplitting::Incremental)
+                .then_some(self.scratch.gradient.as_slice()),
         };
         let spread = self.split.as_mut().map(|s| s as &mut dyn silt_pressure::Spread);
         let solved = self.pressure.solve(&input, &mut pressure, spread);
@@ -653,13 +660,19 @@ impl Simulation {
         })
     }
 
-    /// Stage 7: `u' = −α Δt/ρ ∇p^{k+1}`; `u = u* + u'`; `x = x* + Δt u'` (positions take the
+    /// Stage 7: `u' = −α Δt/ρ ∇p^{k+1}` (relaxed) or `u' = −Δt/ρ (∇p^{k+1} − ∇p^k)` with the
+    /// predictor's `∇p^k` (incremental); `u = u* + u'`; `x = x* + Δt u'` (positions take the
     /// correction too, so that they move with the final velocity's pressure part); with periodic
     /// x, positions are wrapped into the period.
     pub(super) fn correct(&mut self, dt: Real) {
-        let alpha = self.params.relaxation;
+        let alpha = self.params.splitting.correction_share();
         let mut force = std::mem::take(&mut self.scratch.force);
         self.pressure_gradient(&mut force);
+        if self.params.splitting == PressureSplitting::Incremental {
+            let applied = &self.scratch.gradient;
+            debug_assert_eq!(applied.len(), force.len(), "no particle comes or goes between predictor and correction");
+            force.par_iter_mut().zip(applied.par_iter()).with_min_len(MIN_ROWS).for_each(|(f, g)| *f -= g);
+        }
         update_fluid(&mut self.particles, &force, |u, x, fluid, rho, grad| {
             if fluid {
                 let correction = grad * (-alpha * dt / rho);

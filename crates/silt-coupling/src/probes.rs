@@ -57,8 +57,12 @@ pub enum Probe {
         /// Index into the scene's `open_boundaries`.
         boundary: u16,
     },
-    /// Water level [m]: largest y of fluid particle centres within half a spacing of `x`, plus
-    /// half a spacing (the top of that particle); 0 where dry.
+    /// Water level [m]: the top of the water standing in the gauge's column, the fluid particle
+    /// centres within a spacing of `x` connected upward from the lowest one with no gap
+    /// wider than `r_e`, plus half a spacing (the top of the last particle); 0 where dry. Drops
+    /// falling through the column above the water do not count (as for the dam-break front,
+    /// [`Probe::ConnectedFront`]): with the highest particle instead, the Lobovsky run-up's spray
+    /// read 2.3 H at a gauge whose water stood at 0.2 H.
     WaterLevel {
         /// Abscissa [m].
         x: Real,
@@ -139,14 +143,20 @@ impl Probe {
                 sim.open_crossings().get(boundary as usize).map_or(Real::NAN, |&c| c as Real * l0 * l0)
             }
             Probe::WaterLevel { x } => {
-                let half = 0.5 * sim.reference().particle_spacing;
-                // A gauge exactly between two columns of the lattice sees both: without the
-                // margin the rounding of x ± l0/2 could leave it seeing neither.
-                let reach = half * (1.0 + 1e-9);
-                fluid()
-                    .filter(|&i| (p.position[i].x - x).abs() <= reach)
-                    .map(|i| p.position[i].y + half)
-                    .fold(0.0, Real::max)
+                let l0 = sim.reference().particle_spacing;
+                let half = 0.5 * l0;
+                // The particles within a spacing of the gauge: in a strip one spacing wide the
+                // water of a disordered flow showed gaps of three spacings (H1 of the Lobovsky
+                // case read 0.1 H for 0.8 H). The margin keeps the lattice's columns at exactly
+                // x ± l0 in, whatever the rounding.
+                let reach = l0 * (1.0 + 1e-9);
+                let mut heights: Vec<Real> =
+                    fluid().filter(|&i| (p.position[i].x - x).abs() <= reach).map(|i| p.position[i].y).collect();
+                if heights.is_empty() {
+                    return 0.0;
+                }
+                heights.sort_by(Real::total_cmp);
+                connected_front(&heights, sim.weight().influence_radius()) + half
             }
         }
     }

@@ -228,3 +228,22 @@ fn the_incremental_splitting_refuses_what_it_cannot_take_by_field() {
     );
     parse(&relaxed, Path::new("test.ron")).unwrap();
 }
+
+#[test]
+fn a_water_level_gauge_reads_the_standing_water_not_a_drop_above_it() {
+    // The hydrostatic tank as built (0.5 m of water on the lattice): a gauge over one of its
+    // columns reads the top of that column; a drop put 0.25 m above the water, in the same
+    // column, leaves the reading alone.
+    let scene = load(&root().join("cases/hydrostatic.ron")).unwrap().with_particle_spacing(0.02);
+    let mut sim = scene.build().unwrap().simulation;
+    let fluid: Vec<usize> =
+        (0..sim.particles.len()).filter(|&i| sim.particles.kind[i] == silt_particles::Kind::Fluid).collect();
+    let gauge_x = sim.particles.position[fluid[fluid.len() / 2]].x;
+    let gauge = silt_coupling::Probe::WaterLevel { x: gauge_x };
+    let level = gauge.evaluate(&sim);
+    assert!((level - 0.5).abs() < 1e-9, "the column's top is the water's, 0.5 m: read {level}");
+    let drop = fluid[0];
+    sim.particles.position[drop] = silt_math::vec2(gauge_x, 0.75);
+    let with_drop = gauge.evaluate(&sim);
+    assert_eq!(with_drop, level, "a drop 0.25 m above the water moved the reading to {with_drop}");
+}

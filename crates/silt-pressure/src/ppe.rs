@@ -1157,11 +1157,8 @@ impl PressureSolver for SemiImplicit {
         self.params.policy()
     }
 
-    /// The consistent solve reads, for a row, its neighbours' displacements, each from that
-    /// neighbour's pairs: positions two columns out, one more than the chain counts for the
-    /// pressure. Its vectors' halos are refreshed before each product and the pressure's after
-    /// the solve, so the sweeps do not eat into the halo one by one. The second column is a
-    /// margin: a halo too shallow shows as differing bits, not as a failure.
+    /// The consistent system takes the applied gradient in its source; the λ-Laplacian one is
+    /// refused.
     fn incremental_unsupported(&self) -> Option<&'static str> {
         match self.params.system {
             System::Consistent { .. } => None,
@@ -1171,6 +1168,11 @@ impl PressureSolver for SemiImplicit {
         }
     }
 
+    /// The consistent solve reads, for a row, its neighbours' displacements, each from that
+    /// neighbour's pairs: positions two columns out, one more than the chain counts for the
+    /// pressure. Its vectors' halos are refreshed before each product and the pressure's after
+    /// the solve, so the sweeps do not eat into the halo one by one. The second column is a
+    /// margin: a halo too shallow shows as differing bits, not as a failure.
     fn extra_halo_columns(&self) -> usize {
         2
     }

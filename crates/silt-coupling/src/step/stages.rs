@@ -520,7 +520,8 @@ impl Simulation {
     }
 
     /// Stage 3, predict: `û = u + Δt (g + f/ρ)` with `f` the explicit viscous term plus
-    /// `−(1 − α)∇p^k` when α < 1 (the whole `−∇p^k` with the incremental splitting), or, with the implicit viscous solve switched on, `f` without
+    /// `−(1 − α)∇p^k` when α < 1 (the whole `−∇p^k`, kept in `scratch.gradient`, with the
+    /// incremental splitting), or, with the implicit viscous solve switched on, `f` without
     /// viscosity and then `ρ u* − Δt ∇·(μ∇u*) = ρ û`; `x* = x + Δt u*` for all particles (moving
     /// gates move). Returns the implicit solve's iterations (0 when explicit).
     pub(super) fn predict(&mut self, dt: Real, gravity: Vec2) -> usize {

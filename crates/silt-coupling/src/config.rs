@@ -128,7 +128,7 @@ fn default_shift_surface() -> Real {
 
 /// How the fractional step of METHOD.md §4 shares the pressure gradient between the predictor
 /// and the correction.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum PressureSplitting {
     /// The paper's: the predictor takes `−(1 − α)∇p^k`, the correction `−α∇p^{k+1}`
     /// (α = 1: a pressure-free predictor, Chorin's projection).
@@ -145,6 +145,13 @@ pub enum PressureSplitting {
     /// solves for the whole `p^{k+1}` with the applied gradient in its source
     /// ([`silt_pressure::PressureInput::applied_gradient`]).
     Incremental,
+}
+
+impl Default for PressureSplitting {
+    /// The paper's, with α = 1.
+    fn default() -> Self {
+        PressureSplitting::Relaxed { alpha: 1.0 }
+    }
 }
 
 impl PressureSplitting {

@@ -1067,6 +1067,17 @@ fn step_along(pressure: &mut [Real], direction: &[Real], scale: &[Real], g: &mut
     g.par_iter_mut().zip(q.par_iter()).with_min_len(ROWS_PER_BLOCK).for_each(|(g, &q)| *g -= step * q);
 }
 
+impl SemiImplicit {
+    /// `why` unless the system is the consistent one: what the λ-Laplacian system, assembled
+    /// whole, cannot take.
+    fn unless_consistent(&self, why: &'static str) -> Option<&'static str> {
+        match self.params.system {
+            System::Consistent { .. } => None,
+            System::Laplacian => Some(why),
+        }
+    }
+}
+
 impl PressureSolver for SemiImplicit {
     /// A split run (`spread`) takes only the consistent system (see
     /// [`PressureSolver::unsplittable`]).
@@ -1160,12 +1171,9 @@ impl PressureSolver for SemiImplicit {
     /// The consistent system takes the applied gradient in its source; the λ-Laplacian one is
     /// refused.
     fn incremental_unsupported(&self) -> Option<&'static str> {
-        match self.params.system {
-            System::Consistent { .. } => None,
-            System::Laplacian => Some(
-                "the λ-Laplacian system has no incremental form here: use the `Consistent` system or the `Relaxed` splitting",
-            ),
-        }
+        self.unless_consistent(
+            "the λ-Laplacian system has no incremental form here: use the `Consistent` system or the `Relaxed` splitting",
+        )
     }
 
     /// The consistent solve reads, for a row, its neighbours' displacements, each from that
@@ -1178,12 +1186,9 @@ impl PressureSolver for SemiImplicit {
     }
 
     fn unsplittable(&self) -> Option<&'static str> {
-        match self.params.system {
-            System::Consistent { .. } => None,
-            System::Laplacian => Some(
-                "the λ-Laplacian pressure system (assembled and factorised whole; the default consistent system is split)",
-            ),
-        }
+        self.unless_consistent(
+            "the λ-Laplacian pressure system (assembled and factorised whole; the default consistent system is split)",
+        )
     }
 
     fn heap_bytes(&self) -> usize {

@@ -352,10 +352,7 @@ impl Scene {
             reference,
             gravity: vec2(self.gravity.0, self.gravity.1),
             gravity_ramp_time: self.gravity_ramp_time,
-            splitting: match self.splitting {
-                crate::Splitting::Relaxed => silt_coupling::PressureSplitting::Relaxed { alpha: self.relaxation },
-                crate::Splitting::Incremental => silt_coupling::PressureSplitting::Incremental,
-            },
+            splitting: self.splitting,
             pressure_gradient: self.effective_pressure_gradient(),
             artificial_viscosity: self.physics.artificial_viscosity.settings(),
             shifting: self.physics.shifting.settings(),

@@ -53,14 +53,11 @@ pub struct Scene {
     /// scene whose `pressure` is `Implicit` they are given there instead.
     #[serde(default)]
     pub ppe: Option<PpeParams>,
-    /// Relaxation factor α ∈ [0, 1] of the fractional step (default 1), under the `Relaxed`
-    /// splitting.
-    #[serde(default = "default_relaxation")]
-    pub relaxation: f64,
-    /// How the fractional step shares the pressure gradient between predictor and correction
-    /// (default `Relaxed`, the paper's).
+    /// How the fractional step shares the pressure gradient between predictor and correction:
+    /// `Relaxed(alpha: α)` (the paper's; default α = 1) or `Incremental`
+    /// (`silt_coupling::PressureSplitting`; needs, with the PPE, the `Consistent` system).
     #[serde(default)]
-    pub splitting: Splitting,
+    pub splitting: silt_coupling::PressureSplitting,
     /// Discrete pressure gradient (default: `Conservative` with weakly compressible pressure,
     /// `MinStabilised`, the paper's eq. 4, with the semi-implicit solve, where the conservative
     /// form's pressure is noisy).
@@ -93,24 +90,6 @@ fn default_kernel() -> Kernel {
 fn default_gravity() -> Point {
     (0.0, -9.81)
 }
-fn default_relaxation() -> f64 {
-    1.0
-}
-
-/// How the fractional step shares the pressure gradient between its predictor and correction
-/// (`silt_coupling::PressureSplitting`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
-pub enum Splitting {
-    /// The paper's: the predictor takes `(1 − α)` of the last pressure's gradient (none at the
-    /// default α = 1), the correction `α` of the new one.
-    #[default]
-    Relaxed,
-    /// The predictor takes the whole last pressure's gradient and the correction only its
-    /// change (the incremental projection): what the new pressure is computed from then already
-    /// carries the pressure. Needs α = 1 and, with the PPE, the `Consistent` system.
-    Incremental,
-}
-
 /// The fluid domain box [m].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -1060,17 +1039,10 @@ impl Scene {
                 ));
             }
         }
-        if !(0.0..=1.0).contains(&self.relaxation) {
-            out.push(Invalid::new("relaxation", format!("α must lie in [0, 1] (got {})", self.relaxation)));
-        }
-        if self.splitting == Splitting::Incremental && self.relaxation != 1.0 {
-            out.push(Invalid::new(
-                "relaxation",
-                format!(
-                    "α = {} shares the pressure of the `Relaxed` splitting; the `Incremental` one takes the whole last gradient: remove `relaxation` or set `splitting: Relaxed`",
-                    self.relaxation
-                ),
-            ));
+        if let silt_coupling::PressureSplitting::Relaxed { alpha } = self.splitting
+            && !(0.0..=1.0).contains(&alpha)
+        {
+            out.push(Invalid::new("splitting", format!("the relaxed splitting's α must lie in [0, 1] (got {alpha})")));
         }
         let ts = &self.time_step;
         for (field, value) in [("time_step.cfl", ts.cfl), ("time_step.flow_cfl", ts.flow_cfl)] {
@@ -1196,11 +1168,11 @@ impl Scene {
 }
 
 /// The checks of semi-implicit parameters given under `field`.
-fn check_ppe(p: &PpeParams, field: &str, splitting: Splitting, out: &mut Vec<Invalid>) {
-    if splitting == Splitting::Incremental && p.system == silt_pressure::System::Laplacian {
+fn check_ppe(p: &PpeParams, field: &str, splitting: silt_coupling::PressureSplitting, out: &mut Vec<Invalid>) {
+    if splitting == silt_coupling::PressureSplitting::Incremental && p.system == silt_pressure::System::Laplacian {
         out.push(Invalid::new(
             format!("{field}.system"),
-            "the λ-Laplacian system has no incremental form: use the `Consistent` system or `splitting: Relaxed`",
+            "the λ-Laplacian system has no incremental form: use the `Consistent` system or `splitting: Relaxed(alpha: 1.0)`",
         ));
     }
     if let silt_pressure::System::Consistent { density_tolerance, max_iterations, .. } = p.system

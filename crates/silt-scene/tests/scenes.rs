@@ -208,25 +208,21 @@ fn the_pore_pressure_module_is_listed_and_its_mistakes_are_named() {
 }
 
 #[test]
-fn the_incremental_splitting_refuses_what_it_cannot_take_by_field() {
+fn the_splitting_refuses_what_it_cannot_take_by_field() {
     let text = dam_break_text();
-    let with =
-        |extra: &str| text.replace("    splitting: Incremental,", &format!("    splitting: Incremental,\n{extra}"));
-    assert_ne!(with(""), text.replace("splitting: Incremental,", ""), "the dam break is incremental");
-    // α shares the pressure of the relaxed splitting only.
-    let e = parse_err(&with("    relaxation: 0.5,"));
-    assert_eq!(e.field.as_deref(), Some("relaxation"), "{e}");
-    assert!(e.message.contains("splitting: Relaxed"), "{}", e.message);
+    assert!(text.contains("    splitting: Incremental,"), "the dam break is incremental");
+    let with = |splitting: &str, extra: &str| {
+        text.replace("    splitting: Incremental,", &format!("    splitting: {splitting},\n{extra}"))
+    };
     // The λ-Laplacian PPE has no incremental form.
-    let e = parse_err(&with("    ppe: Some(system: Laplacian),"));
+    let e = parse_err(&with("Incremental", "    ppe: Some(system: Laplacian),"));
     assert_eq!(e.field.as_deref(), Some("ppe.system"), "{e}");
     assert!(e.message.contains("λ-Laplacian"), "{}", e.message);
-    // The relaxed splitting takes both.
-    let relaxed = text.replace(
-        "splitting: Incremental,",
-        "splitting: Relaxed,\n    relaxation: 0.5,\n    ppe: Some(system: Laplacian),",
-    );
-    parse(&relaxed, Path::new("test.ron")).unwrap();
+    // The relaxed splitting takes it, and its α must lie in [0, 1].
+    parse(&with("Relaxed(alpha: 0.5)", "    ppe: Some(system: Laplacian),"), Path::new("test.ron")).unwrap();
+    let e = parse_err(&with("Relaxed(alpha: 1.5)", ""));
+    assert_eq!(e.field.as_deref(), Some("splitting"), "{e}");
+    assert!(e.message.contains("[0, 1]"), "{}", e.message);
 }
 
 #[test]

@@ -181,7 +181,7 @@ fn the_assembled_ppe_system_is_refused_on_a_split_run() {
     let silt_pressure::PressureScheme::Implicit(params) = &mut scene.pressure else { panic!("a PPE scene") };
     params.system = silt_pressure::System::Laplacian;
     // It has no incremental form, and its eq. 4 gradient takes no artificial viscosity.
-    scene.splitting = silt_scene::Splitting::Relaxed;
+    scene.splitting = silt_coupling::PressureSplitting::Relaxed { alpha: 1.0 };
     scene.physics.artificial_viscosity = silt_scene::ArtificialViscosity::Off;
     let refused = scene.build().unwrap().simulation.split_over(Box::new(silt_parallel::OneProcess));
     let message = refused.err().expect("refused").to_string();

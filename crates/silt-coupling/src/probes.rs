@@ -2,9 +2,10 @@
 
 use crate::Simulation;
 use serde::{Deserialize, Serialize};
-use silt_math::{Real, vec2};
+use silt_math::{DIM_REAL, Real, Vec2, vec2};
 use silt_operators::Weight;
 use silt_particles::Kind;
+use silt_pressure::PressureGradient;
 
 /// A quantity observed during a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -32,6 +33,23 @@ pub enum Probe {
     Pressure {
         /// Point [m].
         point: (Real, Real),
+    },
+    /// Pressure load on a wall [Pa]: the normal force that the fluid's pressure pairs put on the
+    /// wall's particles within `half_width` of `point` along the wall (at least the nearest
+    /// column), divided by the length of wall they stand for (their columns × l0). The pairs are
+    /// the step's own pressure gradient (the same form, the same sources) taken in reverse, so
+    /// that the load is what the fluid presses on the wall: with the pair-antisymmetric
+    /// gradient of weakly compressible runs, a tank at rest puts its whole weight on its floor
+    /// whatever the sound speed, where [`Probe::Pressure`] reads the fluid's compression next
+    /// to the wall. The artificial viscous pressure, a numerical dissipation, is left out. A
+    /// sensor of finite size on a tank's wall is this probe.
+    WallLoad {
+        /// A point on the wall's surface [m].
+        point: (Real, Real),
+        /// The wall's normal, pointing into the fluid (need not be of unit length).
+        normal: (Real, Real),
+        /// Half the sensor's extent along the wall [m].
+        half_width: Real,
     },
     /// Excess pore pressure [Pa] at a point (a base sensor under a sediment): the
     /// kernel-weighted mean of the sediment's excess pore pressure over the fluid particles
@@ -78,6 +96,7 @@ impl Probe {
             Probe::ColumnHeight { .. } => format!("probe{index}_column_height_m"),
             Probe::Pressure { .. } => format!("probe{index}_pressure_pa"),
             Probe::PorePressure { .. } => format!("probe{index}_pore_pressure_pa"),
+            Probe::WallLoad { .. } => format!("probe{index}_wall_load_pa"),
             Probe::WaterLevel { .. } => format!("probe{index}_water_level_m"),
             Probe::PhaseFront { phase } => format!("probe{index}_phase{phase}_front_m"),
             Probe::PhaseCount { phase } => format!("probe{index}_phase{phase}_count"),
@@ -119,6 +138,7 @@ impl Probe {
                 }
                 if sum_w > 0.0 { sum_pw / sum_w } else { 0.0 }
             }
+            Probe::WallLoad { point, normal, half_width } => wall_load(sim, point, normal, half_width),
             Probe::PorePressure { point } => {
                 let Some(sediment) = sim.pore_sediment_phase() else { return 0.0 };
                 let point = vec2(point.0, point.1);
@@ -160,6 +180,71 @@ impl Probe {
             }
         }
     }
+}
+
+/// [`Probe::WallLoad`]'s value: it runs at diagnostics times, on the whole domain (a split run's
+/// gathered particles, without a neighbour list), so it finds its pairs by distance.
+fn wall_load(sim: &Simulation, point: (Real, Real), normal: (Real, Real), half_width: Real) -> Real {
+    let p = &sim.particles;
+    let reference = sim.reference();
+    let weight = sim.weight();
+    let l0 = reference.particle_spacing;
+    let r_e = weight.influence_radius();
+    let point = vec2(point.0, point.1);
+    let normal = vec2(normal.0, normal.1).normalize();
+    let tangent = vec2(-normal.y, normal.x);
+    let dummies = sim.pressure.policy().dummies_carry_pressure;
+    let source = |j: usize| match p.kind[j] {
+        Kind::Fluid | Kind::Wall => true,
+        Kind::Dummy => dummies,
+    };
+    // The window: the pressure-carrying boundary particles behind the surface within the sensor's
+    // extent, or, for a sensor narrower than a column, the nearest surface column.
+    let offset = |a: Vec2, b: Vec2| sim.list.separation(a, b);
+    let depth = |j: usize| -normal.dot(&offset(point, p.position[j]));
+    let along = |j: usize| tangent.dot(&offset(point, p.position[j])).abs();
+    let behind = || (0..p.len()).filter(|&j| p.kind[j] != Kind::Fluid && source(j) && depth(j) > 0.0 && depth(j) < r_e);
+    let nearest = behind().filter(|&j| depth(j) < l0).map(along).fold(Real::INFINITY, Real::min);
+    let reach = half_width.max(nearest) * (1.0 + 1e-9);
+    let window: Vec<usize> = behind().filter(|&j| along(j) <= reach).collect();
+    let columns = window.iter().filter(|&&j| depth(j) < l0).count();
+    if columns == 0 {
+        return Real::NAN;
+    }
+    // Every particle that can be a window particle's pair or a pair's neighbour (for the
+    // minimum of the stabilised gradient).
+    let near: Vec<usize> = (0..p.len())
+        .filter(|&i| source(i) && window.iter().any(|&j| offset(p.position[i], p.position[j]).norm() < 2.0 * r_e))
+        .collect();
+    let pair = |i: usize, j: usize| {
+        let x_ij = offset(p.position[i], p.position[j]);
+        let r2 = x_ij.norm_squared();
+        (r2 < r_e * r_e && r2 > 0.0).then_some((x_ij, r2))
+    };
+    let mut force = Vec2::zeros();
+    for i in near.iter().copied().filter(|&i| p.kind[i] == Kind::Fluid) {
+        // The terms of window particles j in ⟨∇p⟩_i, as the step's gradient writes them; the
+        // fluid's force from j is −V_i times that term, so the wall's is +V_i times it.
+        let term = |j: usize, x_ij: Vec2, r2: Real, p_hat: Real| match sim.params.pressure_gradient {
+            PressureGradient::Conservative => {
+                let r = r2.sqrt();
+                x_ij * ((p.pressure[i] + p.pressure[j]) * -weight.derivative(r) / r * DIM_REAL / reference.s0)
+            }
+            PressureGradient::MinStabilised => {
+                x_ij * ((p.pressure[j] - p_hat) * weight.weight(r2.sqrt()) / r2 * DIM_REAL / reference.n0)
+            }
+        };
+        let p_hat =
+            near.iter().filter(|&&j| pair(i, j).is_some()).map(|&j| p.pressure[j]).fold(p.pressure[i], Real::min);
+        for &j in &window {
+            if let Some((x_ij, r2)) = pair(i, j) {
+                force += term(j, x_ij, r2, p_hat);
+            }
+        }
+    }
+    // Force per unit depth on the window [N/m], times V = l0² per particle; the load presses
+    // into the wall, against its normal.
+    -normal.dot(&force) * sim.particle_volume() / (columns as Real * l0)
 }
 
 /// The last of sorted abscissae `xs` before the first gap wider than `gap` (−∞ when empty): the

@@ -116,13 +116,13 @@ pub struct Simulation {
     pub time: Real,
     /// Steps taken.
     pub step: u64,
-    params: Params,
+    pub(crate) params: Params,
     phases: Vec<Phase>,
     bodies: Vec<BodyState>,
-    pressure: Box<dyn PressureSolver>,
+    pub(crate) pressure: Box<dyn PressureSolver>,
     weight: KernelWeight,
     search: NeighbourSearch,
-    list: NeighbourList,
+    pub(crate) list: NeighbourList,
     scratch: Scratch,
     /// The optional physics the scene switched on.
     modules: Modules,

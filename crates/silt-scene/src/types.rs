@@ -1131,6 +1131,22 @@ impl Scene {
                     out.push(Invalid::new(format!("probes[{k}].x_max"), "must be greater than x_min"));
                 }
                 Probe::Pressure { point } => finite_point(&format!("probes[{k}].point"), point, out),
+                Probe::WallLoad { point, normal, half_width } => {
+                    finite_point(&format!("probes[{k}].point"), point, out);
+                    let length = normal.0.hypot(normal.1);
+                    if !(length > 0.0 && length.is_finite()) {
+                        out.push(Invalid::new(
+                            format!("probes[{k}].normal"),
+                            format!("must be a finite non-zero vector pointing into the fluid, got {normal:?}"),
+                        ));
+                    }
+                    if !(half_width >= 0.0 && half_width.is_finite()) {
+                        out.push(Invalid::new(
+                            format!("probes[{k}].half_width"),
+                            format!("must be ≥ 0 m (0 reads the nearest column), got {half_width}"),
+                        ));
+                    }
+                }
                 Probe::PorePressure { point } => {
                     finite_point(&format!("probes[{k}].point"), point, out);
                     if self.physics.pore_pressure.is_none() {

@@ -1,6 +1,6 @@
 //! A tank at rest against hydrostatics.
 
-use super::shared::{line, pressure_figure, rest_metrics};
+use super::shared::{line, pressure_figure, probes_exist, rest_metrics};
 use super::{CaseRun, CheckKind, Evaluation, Table};
 use crate::{ValidationError, metrics};
 use serde::{Deserialize, Serialize};
@@ -12,8 +12,13 @@ pub struct Hydrostatic {
     pub depth: f64,
     /// Density ρ [kg/m³].
     pub density: f64,
-    /// Index of the bottom pressure probe.
+    /// Index of the bottom pressure probe (the pressure field by the floor).
     pub bottom_probe: usize,
+    /// Index of a wall-load probe on the floor (`Probe::WallLoad`), if the scene has one: the
+    /// force the fluid puts on the floor per unit length, which at rest is the water's weight
+    /// whatever the pressure field's bias by the wall.
+    #[serde(default)]
+    pub bottom_load_probe: Option<usize>,
     /// Start of the settled period [s].
     pub settled_after: f64,
     /// Tank inside, lower-left [m].
@@ -24,15 +29,22 @@ pub struct Hydrostatic {
 
 impl CheckKind for Hydrostatic {
     fn evaluate(&self, run: &CaseRun<'_>, _references: Vec<Table>) -> Result<Evaluation, ValidationError> {
-        let Self { depth, density, bottom_probe, settled_after, tank_min, tank_max } = self;
+        let Self { depth, density, bottom_probe, bottom_load_probe, settled_after, tank_min, tank_max } = self;
         let mut out = Evaluation::default();
         let (outcome, n_initial) = run.main_run();
         let series = &outcome.series;
         let g = run.gravity();
         let rho_g_h = density * g * depth;
-        let (mean, std) = metrics::mean_and_std_after(&series.time, &series.values[*bottom_probe], *settled_after);
-        out.values.insert("bottom_pressure_rel_error".to_string(), (mean - rho_g_h).abs() / rho_g_h);
-        out.values.insert("bottom_pressure_noise_rel".to_string(), std / rho_g_h);
+        probes_exist([*bottom_probe].iter().chain(bottom_load_probe), series, run.case_dir)?;
+        let mut settled = |probe: usize, name: &str| {
+            let (mean, std) = metrics::mean_and_std_after(&series.time, &series.values[probe], *settled_after);
+            out.values.insert(format!("{name}_rel_error"), (mean - rho_g_h).abs() / rho_g_h);
+            out.values.insert(format!("{name}_noise_rel"), std / rho_g_h);
+        };
+        settled(*bottom_probe, "bottom_pressure");
+        if let Some(probe) = *bottom_load_probe {
+            settled(probe, "bottom_load");
+        }
         rest_metrics(outcome, *n_initial, (g * depth).sqrt(), *tank_min, *tank_max, &mut out.values);
         let exact_line = vec![(rho_g_h, tank_min.1), (0.0, tank_min.1 + depth)];
         out.figures.push(pressure_figure(run, outcome, line("hydrostatic ρ g (H − y)", exact_line)));

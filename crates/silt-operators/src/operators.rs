@@ -130,7 +130,6 @@ pub fn gradient_conservative_rows<W: Weight>(
     let scale = DIM_REAL / stencil.reference.s0;
     let r_e = stencil.weight.influence_radius();
     let l0 = stencil.reference.particle_spacing;
-    let eps = 0.01 * l0 * l0;
     rows(out, |i| {
         let mut g = Vec2::zeros();
         if wanted.is_some_and(|w| !w[i]) {
@@ -145,23 +144,112 @@ pub fn gradient_conservative_rows<W: Weight>(
             let r2 = x_ij.norm_squared();
             if r2 < r_e * r_e && r2 > 0.0 {
                 let r = r2.sqrt();
-                let mut pair = field[i] + field[j];
-                if let Some(av) = &artificial {
-                    let approach = (av.velocity[j] - av.velocity[i]).dot(&x_ij);
-                    if approach < 0.0 {
-                        let factor = match (av.fluid[i], av.fluid[j]) {
-                            (true, true) => 1.0,
-                            (false, false) => 0.0,
-                            _ => av.wall_factor,
-                        };
-                        let rho = 0.5 * (av.density[i] + av.density[j]);
-                        pair -= factor * av.coefficient * rho * av.sound_speed * l0 * approach / (r2 + eps);
-                    }
-                }
+                let pair = conservative_pair(field, artificial.as_ref(), l0, i, j, x_ij, r2);
                 g += x_ij * (pair * -stencil.weight.derivative(r) / r);
             }
         }
         g * scale
+    });
+}
+
+/// The pair pressure `p_i + p_j + q_ij` of [`gradient_conservative`].
+#[inline(always)]
+fn conservative_pair(
+    field: &[Real],
+    artificial: Option<&ArtificialViscosity<'_>>,
+    l0: Real,
+    i: usize,
+    j: usize,
+    x_ij: Vec2,
+    r2: Real,
+) -> Real {
+    let mut pair = field[i] + field[j];
+    if let Some(av) = artificial {
+        let approach = (av.velocity[j] - av.velocity[i]).dot(&x_ij);
+        if approach < 0.0 {
+            let factor = match (av.fluid[i], av.fluid[j]) {
+                (true, true) => 1.0,
+                (false, false) => 0.0,
+                _ => av.wall_factor,
+            };
+            let rho = 0.5 * (av.density[i] + av.density[j]);
+            pair -= factor * av.coefficient * rho * av.sound_speed * l0 * approach / (r2 + 0.01 * l0 * l0);
+        }
+    }
+    pair
+}
+
+/// The fields of [`viscous_term`] and of [`gradient_conservative`] that
+/// [`viscous_minus_pressure_gradient`] takes together.
+#[derive(Clone, Copy, Debug)]
+pub struct ViscousAndPressure<'a> {
+    /// Dynamic viscosities [Pa·s].
+    pub viscosity: &'a [Real],
+    /// Which particles are fluid (the rows computed, and the viscous pairs' mean).
+    pub fluid: &'a [bool],
+    /// Velocities the viscous term differences [m/s] (walls' mirrored for no slip).
+    pub velocity: &'a [Vec2],
+    /// Pressures [Pa].
+    pub pressure: &'a [Real],
+    /// Which neighbours take part in the pressure gradient.
+    pub source: &'a [bool],
+    /// The artificial viscous pressure of the gradient, if on.
+    pub artificial: Option<ArtificialViscosity<'a>>,
+    /// The share of the pressure gradient taken.
+    pub share: Real,
+}
+
+/// [`viscous_term`] and [`gradient_conservative_rows`] on the fluid rows in one pass over the
+/// neighbours, to the bit the same as the two taken apart: `gradient` gets `⟨∇p⟩_i` and `force`
+/// `⟨∇·(μ∇u)⟩_i − share · ⟨∇p⟩_i` (the predictor takes both at x^k). Rows outside `fluid` are
+/// zero in both.
+pub fn viscous_minus_pressure_gradient<W: Weight>(
+    stencil: &Stencil<'_, W>,
+    fields: &ViscousAndPressure<'_>,
+    force: &mut [Vec2],
+    gradient: &mut [Vec2],
+) {
+    let ViscousAndPressure { viscosity, fluid, velocity, pressure, source, artificial, share } = *fields;
+    let viscous_scale = 4.0 * DIM_REAL / (stencil.reference.lambda * stencil.reference.n0);
+    let gradient_scale = DIM_REAL / stencil.reference.s0;
+    let r_e = stencil.weight.influence_radius();
+    let r_e2 = r_e * r_e;
+    let l0 = stencil.reference.particle_spacing;
+    let rows = force.par_iter_mut().zip(gradient.par_iter_mut()).with_min_len(MIN_ROWS).enumerate();
+    rows.for_each(|(i, (force, gradient_out))| {
+        if !fluid[i] {
+            (*force, *gradient_out) = (Vec2::zeros(), Vec2::zeros());
+            return;
+        }
+        let (mu_i, u_i, x_i) = (viscosity[i], velocity[i], stencil.positions[i]);
+        let (mut viscous, mut gradient) = (Vec2::zeros(), Vec2::zeros());
+        for &j in stencil.neighbours.of(i) {
+            let j = j as usize;
+            let x_ij = stencil.neighbours.separation(x_i, stencil.positions[j]);
+            // As `for_each_pair` writes r² (the viscous term's), and as `norm_squared` does (the
+            // gradient's): the same bits.
+            let r2 = x_ij.x * x_ij.x + x_ij.y * x_ij.y;
+            if !(r2 < r_e2 && r2 > 0.0) {
+                continue;
+            }
+            let r = r2.sqrt();
+            let w = stencil.weight.weight(r);
+            if !fluid[j] {
+                viscous += (velocity[j] - u_i) * (0.5 * mu_i * w);
+            } else {
+                let mu_j = viscosity[j];
+                let mu_sum = mu_i + mu_j;
+                if mu_sum > 0.0 {
+                    viscous += (velocity[j] - u_i) * (mu_i * mu_j / mu_sum * w);
+                }
+            }
+            if source[j] {
+                let pair = conservative_pair(pressure, artificial.as_ref(), l0, i, j, x_ij, r2);
+                gradient += x_ij * (pair * -stencil.weight.derivative(r) / r);
+            }
+        }
+        *gradient_out = gradient * gradient_scale;
+        *force = viscous * viscous_scale - *gradient_out * share;
     });
 }
 
@@ -663,6 +751,63 @@ mod tests {
                 worst_plain = worst_plain.max((plain[i].xy - 0.5 * (b + c)).abs());
             }
             assert!(worst_plain > 0.1, "eq. 6 is not exact here (worst E_xy error {worst_plain})");
+        }
+    }
+
+    #[test]
+    fn the_fused_viscous_and_pressure_pass_gives_the_bits_of_the_two_apart() {
+        // A jittered lattice (list radius 1.2 r_e, so that pairs beyond r_e are skipped) with
+        // walls (the first and last rows), dummies that carry no pressure (the first column),
+        // two viscosities, approaching and receding pairs for the artificial viscosity, a
+        // periodic-free support and a share other than one.
+        let mut state = 17u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as Real / (1u64 << 53) as Real - 0.5
+        };
+        for w in kernels(L0) {
+            let m = 14;
+            let mut lat = lattice(m, L0, w.influence_radius() * 1.2);
+            for x in lat.positions.iter_mut() {
+                *x += vec2(next(), next()) * (0.3 * L0);
+            }
+            let n = lat.positions.len();
+            let fluid: Vec<bool> = (0..n).map(|k| k % m != 0 && k / m != 0 && k / m != m - 1).collect();
+            let source: Vec<bool> = (0..n).map(|k| k % m != 0).collect();
+            let viscosity: Vec<Real> = (0..n).map(|k| if k % 3 == 0 { 0.5 } else { 1e-3 }).collect();
+            let velocity: Vec<Vec2> = (0..n).map(|_| vec2(next(), next())).collect();
+            let pressure: Vec<Real> = (0..n).map(|_| 1e3 * (next() + 0.5)).collect();
+            let density = vec![1000.0; n];
+            let artificial = ArtificialViscosity {
+                coefficient: 0.05,
+                sound_speed: 30.0,
+                velocity: &velocity,
+                density: &density,
+                fluid: &fluid,
+                wall_factor: 0.5,
+            };
+            let s = stencil(&lat, w);
+            let share = 0.7;
+            let (mut viscous, mut gradient) = (vec![Vec2::zeros(); n], vec![Vec2::zeros(); n]);
+            viscous_term(&s, &viscosity, &fluid, &velocity, &mut viscous);
+            gradient_conservative_rows(&s, &pressure, &source, Some(artificial), Some(&fluid), &mut gradient);
+            let fields = ViscousAndPressure {
+                viscosity: &viscosity,
+                fluid: &fluid,
+                velocity: &velocity,
+                pressure: &pressure,
+                source: &source,
+                artificial: Some(artificial),
+                share,
+            };
+            let (mut force, mut fused_gradient) = (vec![Vec2::repeat(7.0); n], vec![Vec2::repeat(7.0); n]);
+            viscous_minus_pressure_gradient(&s, &fields, &mut force, &mut fused_gradient);
+            let bits = |v: Vec2| (v.x.to_bits(), v.y.to_bits());
+            for i in 0..n {
+                assert_eq!(bits(fused_gradient[i]), bits(gradient[i]), "gradient row {i}");
+                assert_eq!(bits(force[i]), bits(viscous[i] - gradient[i] * share), "force row {i}");
+            }
+            assert!(gradient.iter().zip(&fluid).any(|(g, &f)| f && g.norm() > 0.0));
         }
     }
 

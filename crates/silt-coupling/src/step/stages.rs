@@ -12,8 +12,9 @@ use rayon::prelude::*;
 use silt_geometry::Motion;
 use silt_math::{Real, Sym2, Vec2};
 use silt_operators::{
-    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, Weight, continuity_rate, gradient_conservative_rows,
-    gradient_min, no_slip_velocity, number_density, strain_rate_corrected, viscous_term,
+    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, ViscousAndPressure, Weight, continuity_rate,
+    gradient_conservative_rows, gradient_min, no_slip_velocity, number_density, strain_rate_corrected,
+    viscous_minus_pressure_gradient, viscous_term,
 };
 use silt_particles::{Kind, Particles};
 use silt_pressure::{BufferPressure, DensityEvolution, Policy, PressureGradient, PressureInput, PressureReport};
@@ -527,7 +528,31 @@ impl Simulation {
     pub(super) fn predict(&mut self, dt: Real, gravity: Vec2) -> usize {
         let n = self.particles.len();
         let mut force = std::mem::take(&mut self.scratch.force);
-        if self.modules.implicit_viscosity.is_some() {
+        // The share of ∇p^k the predictor takes; the incremental splitting keeps the vector, which
+        // the correction and a projection's source then take back.
+        let predictor_share = match self.params.splitting {
+            PressureSplitting::Relaxed { alpha } => 1.0 - alpha,
+            PressureSplitting::Incremental => 1.0,
+        };
+        let explicit = self.modules.implicit_viscosity.is_none();
+        let fused =
+            explicit && predictor_share > 0.0 && self.params.pressure_gradient == PressureGradient::Conservative;
+        if fused {
+            // Both at x^k over the same list: one pass over the neighbours instead of two.
+            let mut grad = std::mem::take(&mut self.scratch.gradient);
+            grad.resize(n, Vec2::zeros());
+            let fields = ViscousAndPressure {
+                viscosity: &self.particles.viscosity,
+                fluid: &self.scratch.fluid,
+                velocity: &self.scratch.shear_velocity,
+                pressure: &self.particles.pressure,
+                source: &self.scratch.source,
+                artificial: self.artificial_viscosity(),
+                share: predictor_share,
+            };
+            viscous_minus_pressure_gradient(&self.stencil(), &fields, &mut force, &mut grad);
+            self.scratch.gradient = grad;
+        } else if !explicit {
             force.par_iter_mut().for_each(|f| *f = Vec2::zeros());
         } else {
             viscous_term(
@@ -538,13 +563,7 @@ impl Simulation {
                 &mut force,
             );
         }
-        // The share of ∇p^k the predictor takes; the incremental splitting keeps the vector, which
-        // the correction and a projection's source then take back.
-        let predictor_share = match self.params.splitting {
-            PressureSplitting::Relaxed { alpha } => 1.0 - alpha,
-            PressureSplitting::Incremental => 1.0,
-        };
-        if predictor_share > 0.0 {
+        if predictor_share > 0.0 && !fused {
             let mut grad = std::mem::take(&mut self.scratch.gradient);
             grad.resize(n, Vec2::zeros());
             self.pressure_gradient(&mut grad);
@@ -830,19 +849,24 @@ impl Simulation {
         match self.params.pressure_gradient {
             PressureGradient::MinStabilised => gradient_min(&stencil, &p.pressure, &self.scratch.source, out),
             PressureGradient::Conservative => {
-                let artificial = self.modules.artificial_viscosity.map(|av| ArtificialViscosity {
-                    coefficient: av.coefficient,
-                    wall_factor: av.wall_factor,
-                    sound_speed: av.signal_speed,
-                    velocity: &p.velocity,
-                    density: &p.density,
-                    fluid: &self.scratch.fluid,
-                });
                 // Only the fluid's gradient is used (predict and correct move fluid only).
                 let fluid = Some(self.scratch.fluid.as_slice());
+                let artificial = self.artificial_viscosity();
                 gradient_conservative_rows(&stencil, &p.pressure, &self.scratch.source, artificial, fluid, out)
             }
         }
+    }
+
+    /// The artificial viscous pressure of the conservative gradient, when switched on.
+    fn artificial_viscosity(&self) -> Option<ArtificialViscosity<'_>> {
+        self.modules.artificial_viscosity.map(|av| ArtificialViscosity {
+            coefficient: av.coefficient,
+            wall_factor: av.wall_factor,
+            sound_speed: av.signal_speed,
+            velocity: &self.particles.velocity,
+            density: &self.particles.density,
+            fluid: &self.scratch.fluid,
+        })
     }
 
     pub(super) fn stencil(&self) -> Stencil<'_, KernelWeight> {

@@ -12,6 +12,13 @@ pub trait Weight: Copy + Send + Sync + Debug {
     fn weight(&self, distance: Real) -> Real;
     /// `dw/dr` [1/m] for `r > 0`; zero for `r ≥ r_e`.
     fn derivative(&self, distance: Real) -> Real;
+    /// `(w(r), w'(r)/r)` from `r` and `1/r²` (a loop that needs both and `1/r²` anyway spends
+    /// one division per pair instead of three).
+    #[inline]
+    fn weight_and_slope(&self, distance: Real, inverse_square: Real) -> (Real, Real) {
+        let _ = inverse_square;
+        (self.weight(distance), self.derivative(distance) / distance)
+    }
 }
 
 /// The classic MPS weight `w(r) = r_e/r − 1` for `0 < r < r_e`.
@@ -37,6 +44,15 @@ impl Weight for Koshizuka1996 {
     #[inline]
     fn derivative(&self, r: Real) -> Real {
         if r < self.influence_radius { -self.influence_radius / (r * r) } else { 0.0 }
+    }
+    #[inline]
+    fn weight_and_slope(&self, r: Real, inverse_square: Real) -> (Real, Real) {
+        if r < self.influence_radius {
+            let inverse = r * inverse_square;
+            (self.influence_radius * inverse - 1.0, -self.influence_radius * inverse * inverse_square)
+        } else {
+            (0.0, 0.0)
+        }
     }
 }
 
@@ -132,6 +148,13 @@ impl Weight for KernelWeight {
             KernelWeight::Wendland1995(w) => w.derivative(r),
         }
     }
+    #[inline]
+    fn weight_and_slope(&self, r: Real, inverse_square: Real) -> (Real, Real) {
+        match self {
+            KernelWeight::Koshizuka1996(w) => w.weight_and_slope(r, inverse_square),
+            KernelWeight::Wendland1995(w) => w.weight_and_slope(r, inverse_square),
+        }
+    }
 }
 
 /// Constants of the MPS operators for one kernel and lattice spacing (METHOD.md §2), computed on a
@@ -192,7 +215,13 @@ mod tests {
             let numeric = (w.weight(r + h) - w.weight(r - h)) / (2.0 * h);
             let tol = 1e-5 * numeric.abs().max(1.0 / r_e);
             assert!((w.derivative(r) - numeric).abs() < tol, "w'({r}) = {} vs {numeric}", w.derivative(r));
+            let (value_too, slope) = w.weight_and_slope(r, 1.0 / (r * r));
+            let exact_slope = w.derivative(r) / r;
+            // Near r_e, r_e/r − 1 cancels: the error is that of r_e/r, about 1.
+            assert!((value_too - value).abs() <= 1e-14 * (1.0 + value), "w({r}): {value_too} vs {value}");
+            assert!((slope - exact_slope).abs() <= 1e-14 * exact_slope.abs(), "w'/r at {r}: {slope} vs {exact_slope}");
         }
+        assert_eq!(w.weight_and_slope(r_e, 1.0 / (r_e * r_e)), (0.0, 0.0));
         // n0 and λ against an independent sum over a larger window.
         let l0 = 0.01;
         let reference = Reference::from_lattice(&w, l0);

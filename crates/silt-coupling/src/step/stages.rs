@@ -743,16 +743,25 @@ impl Simulation {
             let (u_i, phase) = (p.velocity[i], p.phase[i]);
             let (mut number, mut concentration_gradient, mut interface) = (0.0, Vec2::zeros(), Vec2::zeros());
             let mut gradient = VelocityGradient::default();
-            stencil.for_each_pair(i, |j, x_ij, r2, w| {
-                let r = r2.sqrt();
+            let (x_i, r_e2) = (p.position[i], weight.influence_radius() * weight.influence_radius());
+            for &j in stencil.neighbours.of(i) {
+                let j = j as usize;
+                let x_ij = stencil.neighbours.separation(x_i, p.position[j]);
+                let r2 = x_ij.norm_squared();
+                if !(r2 < r_e2 && r2 > 0.0) {
+                    continue;
+                }
+                // One division per pair: w, w'/r and w/r² from 1/r².
+                let inverse_square = 1.0 / r2;
+                let (w, slope) = weight.weight_and_slope(r2.sqrt(), inverse_square);
                 number += w;
-                concentration_gradient -= x_ij * (weight.derivative(r) / r);
-                let c = w / r2;
+                concentration_gradient -= x_ij * slope;
+                let c = w * inverse_square;
                 gradient.add(x_ij, p.velocity[j] - u_i, c);
                 if p.kind[j] == Kind::Fluid && p.phase[j] != phase {
                     interface += x_ij * c;
                 }
-            });
+            }
             // Free-surface particles stay where they are: the shift there would be along ∇C,
             // the surface normal, and its tangential part (with the corrected normal M⁻¹ Σ x_ij
             // w/r²) made the WC dam break gain energy and diverge at 0.27 s.

@@ -162,6 +162,15 @@ impl PressureSplitting {
             PressureSplitting::Incremental => 1.0,
         }
     }
+
+    /// The share of `∇p^k` the predictor takes (the incremental splitting keeps the vector,
+    /// which the correction and a projection's source then take back).
+    pub fn predictor_share(self) -> Real {
+        match self {
+            PressureSplitting::Relaxed { alpha } => 1.0 - alpha,
+            PressureSplitting::Incremental => 1.0,
+        }
+    }
 }
 
 /// Numerical and physical parameters of a run. No `Default`: the scene decides.

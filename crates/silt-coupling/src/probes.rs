@@ -193,14 +193,14 @@ fn wall_load(sim: &Simulation, point: (Real, Real), normal: (Real, Real), half_w
     let point = vec2(point.0, point.1);
     let normal = vec2(normal.0, normal.1).normalize();
     let tangent = vec2(-normal.y, normal.x);
-    let dummies = sim.pressure.policy().dummies_carry_pressure;
+    let dummies = sim.pressure_policy().dummies_carry_pressure;
     let source = |j: usize| match p.kind[j] {
         Kind::Fluid | Kind::Wall => true,
         Kind::Dummy => dummies,
     };
     // The window: the pressure-carrying boundary particles behind the surface within the sensor's
     // extent, or, for a sensor narrower than a column, the nearest surface column.
-    let offset = |a: Vec2, b: Vec2| sim.list.separation(a, b);
+    let offset = |a: Vec2, b: Vec2| sim.separation(a, b);
     let depth = |j: usize| -normal.dot(&offset(point, p.position[j]));
     let along = |j: usize| tangent.dot(&offset(point, p.position[j])).abs();
     let behind = || (0..p.len()).filter(|&j| p.kind[j] != Kind::Fluid && source(j) && depth(j) > 0.0 && depth(j) < r_e);
@@ -225,7 +225,7 @@ fn wall_load(sim: &Simulation, point: (Real, Real), normal: (Real, Real), half_w
     for i in near.iter().copied().filter(|&i| p.kind[i] == Kind::Fluid) {
         // The terms of window particles j in ⟨∇p⟩_i, as the step's gradient writes them; the
         // fluid's force from j is −V_i times that term, so the wall's is +V_i times it.
-        let term = |j: usize, x_ij: Vec2, r2: Real, p_hat: Real| match sim.params.pressure_gradient {
+        let term = |j: usize, x_ij: Vec2, r2: Real, p_hat: Real| match sim.params().pressure_gradient {
             PressureGradient::Conservative => {
                 let r = r2.sqrt();
                 x_ij * ((p.pressure[i] + p.pressure[j]) * -weight.derivative(r) / r * DIM_REAL / reference.s0)

@@ -116,13 +116,13 @@ pub struct Simulation {
     pub time: Real,
     /// Steps taken.
     pub step: u64,
-    pub(crate) params: Params,
+    params: Params,
     phases: Vec<Phase>,
     bodies: Vec<BodyState>,
-    pub(crate) pressure: Box<dyn PressureSolver>,
+    pressure: Box<dyn PressureSolver>,
     weight: KernelWeight,
     search: NeighbourSearch,
-    pub(crate) list: NeighbourList,
+    list: NeighbourList,
     scratch: Scratch,
     /// The optional physics the scene switched on.
     modules: Modules,
@@ -546,6 +546,11 @@ impl Simulation {
     /// `n0`, `λ`, `l0`, `r_e` (the one copy, `params().reference`).
     pub fn reference(&self) -> Reference {
         self.params.reference
+    }
+
+    /// `x_j − x_i` between two positions, to the nearest periodic image when x is periodic.
+    pub(crate) fn separation(&self, xi: Vec2, xj: Vec2) -> Vec2 {
+        self.list.separation(xi, xj)
     }
 
     /// Parameters.

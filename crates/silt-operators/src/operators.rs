@@ -36,6 +36,13 @@ impl<W: Weight> Stencil<'_, W> {
     /// Calls `f(j, x_ij, r², w_ij)` for every neighbour `j` of `i` inside the influence radius.
     #[inline(always)]
     pub fn for_each_pair(&self, i: usize, mut f: impl FnMut(usize, Vec2, Real, Real)) {
+        self.for_each_neighbour_within(i, |j, x_ij, r2| f(j, x_ij, r2, self.weight.weight(r2.sqrt())));
+    }
+
+    /// Calls `f(j, x_ij, r²)` for every neighbour `j` of `i` inside the influence radius, for a
+    /// loop that wants the weight in another form than [`for_each_pair`](Self::for_each_pair)'s.
+    #[inline(always)]
+    pub fn for_each_neighbour_within(&self, i: usize, mut f: impl FnMut(usize, Vec2, Real)) {
         let xi = self.positions[i];
         let r_e2 = {
             let r_e = self.weight.influence_radius();
@@ -46,8 +53,7 @@ impl<W: Weight> Stencil<'_, W> {
             let x_ij = self.neighbours.separation(xi, self.positions[j]);
             let r2 = x_ij.x * x_ij.x + x_ij.y * x_ij.y;
             if r2 < r_e2 && r2 > 0.0 {
-                let w = self.weight.weight(r2.sqrt());
-                f(j, x_ij, r2, w);
+                f(j, x_ij, r2);
             }
         }
     }
@@ -212,8 +218,6 @@ pub fn viscous_minus_pressure_gradient<W: Weight>(
     let ViscousAndPressure { viscosity, fluid, velocity, pressure, source, artificial, share } = *fields;
     let viscous_scale = 4.0 * DIM_REAL / (stencil.reference.lambda * stencil.reference.n0);
     let gradient_scale = DIM_REAL / stencil.reference.s0;
-    let r_e = stencil.weight.influence_radius();
-    let r_e2 = r_e * r_e;
     let l0 = stencil.reference.particle_spacing;
     let rows = force.par_iter_mut().zip(gradient.par_iter_mut()).with_min_len(MIN_ROWS).enumerate();
     rows.for_each(|(i, (force, gradient_out))| {
@@ -221,33 +225,18 @@ pub fn viscous_minus_pressure_gradient<W: Weight>(
             (*force, *gradient_out) = (Vec2::zeros(), Vec2::zeros());
             return;
         }
-        let (mu_i, u_i, x_i) = (viscosity[i], velocity[i], stencil.positions[i]);
+        let (mu_i, u_i) = (viscosity[i], velocity[i]);
         let (mut viscous, mut gradient) = (Vec2::zeros(), Vec2::zeros());
-        for &j in stencil.neighbours.of(i) {
-            let j = j as usize;
-            let x_ij = stencil.neighbours.separation(x_i, stencil.positions[j]);
-            // As `for_each_pair` writes r² (the viscous term's), and as `norm_squared` does (the
-            // gradient's): the same bits.
-            let r2 = x_ij.x * x_ij.x + x_ij.y * x_ij.y;
-            if !(r2 < r_e2 && r2 > 0.0) {
-                continue;
-            }
+        // r² as the viscous term's `for_each_pair` writes it and as the gradient's `norm_squared`
+        // does: the same bits.
+        stencil.for_each_neighbour_within(i, |j, x_ij, r2| {
             let r = r2.sqrt();
-            let w = stencil.weight.weight(r);
-            if !fluid[j] {
-                viscous += (velocity[j] - u_i) * (0.5 * mu_i * w);
-            } else {
-                let mu_j = viscosity[j];
-                let mu_sum = mu_i + mu_j;
-                if mu_sum > 0.0 {
-                    viscous += (velocity[j] - u_i) * (mu_i * mu_j / mu_sum * w);
-                }
-            }
+            viscous += viscous_pair(viscosity, fluid, velocity, mu_i, u_i, j, stencil.weight.weight(r));
             if source[j] {
                 let pair = conservative_pair(pressure, artificial.as_ref(), l0, i, j, x_ij, r2);
                 gradient += x_ij * (pair * -stencil.weight.derivative(r) / r);
             }
-        }
+        });
         *gradient_out = gradient * gradient_scale;
         *force = viscous * viscous_scale - *gradient_out * share;
     });
@@ -322,20 +311,29 @@ pub fn viscous_term<W: Weight>(
         if !fluid[i] {
             return sum;
         }
-        stencil.for_each_pair(i, |j, _, _, w| {
-            if !fluid[j] {
-                // Harmonic mean of μ_i with itself, halved as below.
-                sum += (velocity[j] - u_i) * (0.5 * mu_i * w);
-                return;
-            }
-            let mu_j = viscosity[j];
-            let mu_sum = mu_i + mu_j;
-            if mu_sum > 0.0 {
-                sum += (velocity[j] - u_i) * (mu_i * mu_j / mu_sum * w);
-            }
-        });
+        stencil.for_each_pair(i, |j, _, _, w| sum += viscous_pair(viscosity, fluid, velocity, mu_i, u_i, j, w));
         sum * scale
     });
+}
+
+/// Pair `(i, j)`'s term of [`viscous_term`], without its scale.
+#[inline(always)]
+fn viscous_pair(
+    viscosity: &[Real],
+    fluid: &[bool],
+    velocity: &[Vec2],
+    mu_i: Real,
+    u_i: Vec2,
+    j: usize,
+    w: Real,
+) -> Vec2 {
+    if !fluid[j] {
+        // Harmonic mean of μ_i with itself, halved as below.
+        return (velocity[j] - u_i) * (0.5 * mu_i * w);
+    }
+    let mu_j = viscosity[j];
+    let mu_sum = mu_i + mu_j;
+    if mu_sum > 0.0 { (velocity[j] - u_i) * (mu_i * mu_j / mu_sum * w) } else { Vec2::zeros() }
 }
 
 /// Velocities for the viscous stress at no-slip walls (Adami, Hu & Adams 2012, eq. 22): fluid

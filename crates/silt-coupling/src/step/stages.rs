@@ -528,12 +528,7 @@ impl Simulation {
     pub(super) fn predict(&mut self, dt: Real, gravity: Vec2) -> usize {
         let n = self.particles.len();
         let mut force = std::mem::take(&mut self.scratch.force);
-        // The share of ∇p^k the predictor takes; the incremental splitting keeps the vector, which
-        // the correction and a projection's source then take back.
-        let predictor_share = match self.params.splitting {
-            PressureSplitting::Relaxed { alpha } => 1.0 - alpha,
-            PressureSplitting::Incremental => 1.0,
-        };
+        let predictor_share = self.params.splitting.predictor_share();
         let explicit = self.modules.implicit_viscosity.is_none();
         let fused =
             explicit && predictor_share > 0.0 && self.params.pressure_gradient == PressureGradient::Conservative;
@@ -743,14 +738,7 @@ impl Simulation {
             let (u_i, phase) = (p.velocity[i], p.phase[i]);
             let (mut number, mut concentration_gradient, mut interface) = (0.0, Vec2::zeros(), Vec2::zeros());
             let mut gradient = VelocityGradient::default();
-            let (x_i, r_e2) = (p.position[i], weight.influence_radius() * weight.influence_radius());
-            for &j in stencil.neighbours.of(i) {
-                let j = j as usize;
-                let x_ij = stencil.neighbours.separation(x_i, p.position[j]);
-                let r2 = x_ij.norm_squared();
-                if !(r2 < r_e2 && r2 > 0.0) {
-                    continue;
-                }
+            stencil.for_each_neighbour_within(i, |j, x_ij, r2| {
                 // One division per pair: w, w'/r and w/r² from 1/r².
                 let inverse_square = 1.0 / r2;
                 let (w, slope) = weight.weight_and_slope(r2.sqrt(), inverse_square);
@@ -761,7 +749,7 @@ impl Simulation {
                 if p.kind[j] == Kind::Fluid && p.phase[j] != phase {
                     interface += x_ij * c;
                 }
-            }
+            });
             // Free-surface particles stay where they are: the shift there would be along ∇C,
             // the surface normal, and its tangential part (with the corrected normal M⁻¹ Σ x_ij
             // w/r²) made the WC dam break gain energy and diverge at 0.27 s.

@@ -9,6 +9,7 @@
 //!   whole dam break with each pressure method; `--filter F` runs only the criterion benchmarks
 //!   matching F, `--end-to-end [--sim-time T]` only the dam break, `--modules` only the
 //!   overhead of the physics modules on a Newtonian step (compiled in against compiled out),
+//!   `--consistency` only the share particle shifting adds to a WC step (alternating runs),
 //!   `--peers [--spacing L0] [--method M]` only the dam break beside the DFSPH peers, one thread
 //!   each (see `peers.rs`), `--scaling [--size N] [--threads T]` only the step's cost at 10k,
 //!   100k and 1M fluid particles (see `scaling.rs`), `--split` only a run split over processes
@@ -94,6 +95,12 @@ enum Task {
         /// the ratio of the medians (target ≤ 1.05).
         #[arg(long)]
         modules: bool,
+        /// Only the cost of particle shifting: the consistency bench's WC dam-break step at 10k
+        /// fluid particles without and with it, alternately, seven times each on one thread;
+        /// prints the shifting step's share over the plain one, the median of the rounds'
+        /// ratios (issue 14's target ≤ 30 %).
+        #[arg(long)]
+        consistency: bool,
         /// Only the dam break beside the peers, one thread each, in this one invocation: Silt's
         /// methods and salva2d's DFSPH (built from its crate, with silt-benches' `peers`
         /// feature), and SPlisHSPlasH's DFSPH when Python's `pysplishsplash` imports; wall
@@ -329,46 +336,106 @@ fn criterion_median(root: &Path, group: &str, id: &str) -> Option<f64> {
     serde_json::from_str::<serde_json::Value>(&text).ok()?["median"]["point_estimate"].as_f64()
 }
 
-fn modules_overhead() -> ExitCode {
+/// One side of an alternating comparison: criterion's `--bench bench` run for the benchmark
+/// `group/id`, with extra cargo arguments.
+struct Side<'a> {
+    id: &'a str,
+    cargo_args: &'a [&'a str],
+}
+
+/// Rayon threads of an alternating comparison: `None` leaves the bench's default pool.
+type Threads = Option<usize>;
+
+/// Runs the two sides of a comparison alternately, `rounds` times each, so that a change of
+/// machine load hits both alike, and gives each side's criterion medians [ns], round by round.
+fn alternate(
+    bench: &str,
+    group: &str,
+    sides: [Side; 2],
+    rounds: usize,
+    threads: Threads,
+) -> Result<[Vec<f64>; 2], String> {
     let root = workspace_root();
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let (mut with, mut without) = (Vec::new(), Vec::new());
-    // Alternating, so that a change of machine load hits both builds alike; the ratio is of the
-    // medians over the rounds (each round's own figure is criterion's median).
-    for round in 0..8 {
-        let compiled_in = round % 2 == 1;
+    let mut medians = [Vec::new(), Vec::new()];
+    for round in 0..2 * rounds {
+        let side = &sides[round % 2];
         let mut cmd = Command::new(&cargo);
-        cmd.current_dir(&root).args(["bench", "-p", "silt-benches", "--bench", "modules"]);
-        if !compiled_in {
-            cmd.arg("--no-default-features");
+        cmd.current_dir(&root).args(["bench", "-p", "silt-benches", "--bench", bench]).args(side.cargo_args);
+        if let Some(t) = threads {
+            cmd.env("RAYON_NUM_THREADS", t.to_string());
         }
+        // Criterion's filter: only this side's benchmark (a regular expression, anchored).
+        cmd.args(["--", &format!("^{group}/{}$", side.id)]);
         match cmd.status() {
             Ok(s) if s.success() => {}
-            other => {
-                eprintln!("error: cargo bench failed: {other:?}");
-                return ExitCode::from(1);
-            }
+            other => return Err(format!("cargo bench failed: {other:?}")),
         }
-        let id = if compiled_in { "dam_break_20k_compiled_in" } else { "dam_break_20k_compiled_out" };
-        let Some(median) = criterion_median(&root, "modules_overhead", id) else {
-            eprintln!("error: no criterion estimate for modules_overhead/{id}");
-            return ExitCode::from(1);
-        };
-        if compiled_in { with.push(median) } else { without.push(median) }
+        let median = criterion_median(&root, group, side.id)
+            .ok_or_else(|| format!("no criterion estimate for {group}/{}", side.id))?;
+        medians[round % 2].push(median);
     }
-    let median = |v: &[f64]| {
-        let mut sorted = v.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        let n = sorted.len();
-        if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) }
+    Ok(medians)
+}
+
+fn median_of(v: &[f64]) -> f64 {
+    let mut sorted = v.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len();
+    if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) }
+}
+
+/// Round-by-round medians in ms, for the printout.
+fn in_ms(v: &[f64]) -> Vec<f64> {
+    v.iter().map(|x| (x * 1e-3).round() / 1e3).collect()
+}
+
+fn modules_overhead() -> ExitCode {
+    let sides = [
+        Side { id: "dam_break_20k_compiled_out", cargo_args: &["--no-default-features"] },
+        Side { id: "dam_break_20k_compiled_in", cargo_args: &[] },
+    ];
+    let [without, with] = match alternate("modules", "modules_overhead", sides, 4, None) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
     };
-    let ratio = median(&with) / median(&without);
+    let ratio = median_of(&with) / median_of(&without);
     println!(
         "modules overhead: step {:.3} ms with the modules compiled in, {:.3} ms compiled out (medians {:?} / {:?} ms): ratio {ratio:.3} (target ≤ 1.05)",
-        median(&with) * 1e-6,
-        median(&without) * 1e-6,
-        with.iter().map(|x| (x * 1e-3).round() / 1e3).collect::<Vec<_>>(),
-        without.iter().map(|x| (x * 1e-3).round() / 1e3).collect::<Vec<_>>()
+        median_of(&with) * 1e-6,
+        median_of(&without) * 1e-6,
+        in_ms(&with),
+        in_ms(&without)
+    );
+    ExitCode::SUCCESS
+}
+
+/// What particle shifting adds to a WC step (issue 14's cost target): the consistency bench's
+/// 10k dam-break step without and with it, alternately, seven times each, on one thread (the
+/// cost per core, and less exposed to the other core's load). The share is the median over the
+/// rounds of each round's shifting median over the plain median just before it: a pair measured
+/// a few seconds apart sees the same machine, where the medians over all rounds mix loads.
+fn consistency_share() -> ExitCode {
+    let sides =
+        [Side { id: "dam_break_10k_plain", cargo_args: &[] }, Side { id: "dam_break_10k_shifting", cargo_args: &[] }];
+    let [plain, shifting] = match alternate("consistency", "consistency_step", sides, 7, Some(1)) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let ratios: Vec<f64> = shifting.iter().zip(&plain).map(|(s, p)| s / p).collect();
+    let share = median_of(&ratios) - 1.0;
+    println!(
+        "shifting's share of a WC step, one thread: +{:.1} % (median of the rounds' ratios {:?}; target ≤ 30 %); step medians with it {:?} ms, without {:?} ms",
+        100.0 * share,
+        ratios.iter().map(|r| (r * 1e3).round() / 1e3).collect::<Vec<_>>(),
+        in_ms(&shifting),
+        in_ms(&plain),
     );
     ExitCode::SUCCESS
 }
@@ -433,6 +500,7 @@ fn main() -> ExitCode {
         Task::Validate { quick, full: _, case, report, method, bless } => validate(quick, case, report, method, bless),
         Task::Stability { quick, report, sweep } => stability(quick, report, sweep),
         Task::Bench { modules: true, .. } => modules_overhead(),
+        Task::Bench { consistency: true, .. } => consistency_share(),
         Task::Bench { peers: true, sim_time, spacing, method, .. } => {
             peers::run(&workspace_root(), sim_time, spacing, method)
         }

@@ -730,6 +730,8 @@ impl Simulation {
         let (p, weight) = (&self.particles, self.weight);
         let (l0, n0) = (self.params.reference.particle_spacing, self.params.reference.n0);
         let largest = settings.max_shift * l0;
+        // One phase: no interface to look for, and no per-pair reads of kind and phase.
+        let several_phases = self.phases.len() > 1;
         shifts.par_iter_mut().with_min_len(MIN_ROWS).enumerate().for_each(|(i, out)| {
             *out = (Vec2::zeros(), Vec2::zeros());
             if p.kind[i] != Kind::Fluid {
@@ -746,7 +748,7 @@ impl Simulation {
                 concentration_gradient -= x_ij * slope;
                 let c = w * inverse_square;
                 gradient.add(x_ij, p.velocity[j] - u_i, c);
-                if p.kind[j] == Kind::Fluid && p.phase[j] != phase {
+                if several_phases && p.kind[j] == Kind::Fluid && p.phase[j] != phase {
                     interface += x_ij * c;
                 }
             });

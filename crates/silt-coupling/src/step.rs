@@ -66,6 +66,29 @@ struct Scratch {
     column_totals: Vec<Real>,
 }
 
+/// Heap bytes a vector holds (its capacity).
+fn capacity_bytes<T>(v: &Vec<T>) -> usize {
+    v.capacity() * std::mem::size_of::<T>()
+}
+
+impl Scratch {
+    /// Heap bytes held by every buffer of the step's scratch.
+    fn heap_bytes(&self) -> usize {
+        capacity_bytes(&self.force)
+            + capacity_bytes(&self.gradient)
+            + capacity_bytes(&self.source)
+            + capacity_bytes(&self.fluid)
+            + capacity_bytes(&self.order)
+            + capacity_bytes(&self.partials)
+            + capacity_bytes(&self.built_at)
+            + capacity_bytes(&self.shear_velocity)
+            + capacity_bytes(&self.flowing)
+            + capacity_bytes(&self.owned)
+            + capacity_bytes(&self.column_partials)
+            + capacity_bytes(&self.column_totals)
+    }
+}
+
 /// Everything that, together with the scene, determines the rest of a run: restoring it into a
 /// simulation built from the same scene continues bit for bit as if never stopped.
 ///
@@ -193,6 +216,9 @@ impl Simulation {
         let modules = Modules::new(&params, &phases, &pressure.policy())?;
         let mut particles = particles;
         modules.size_optional_columns(&mut particles);
+        // The scene pushed its particles one by one: the columns' spare capacity is up to their
+        // length again (about 20 bytes per particle on the dam break).
+        particles.shrink_to_fit();
         let Reference { particle_spacing: l0, influence_radius: r_e, .. } = params.reference;
         let weight = params.kernel.with_radius(r_e);
         let lattice = Reference::from_lattice(&weight, l0);
@@ -618,11 +644,7 @@ impl Simulation {
             + self.last_good.heap_bytes()
             + self.search.heap_bytes()
             + self.list.heap_bytes()
-            + (self.scratch.force.capacity() + self.scratch.gradient.capacity() + self.scratch.built_at.capacity())
-                * std::mem::size_of::<Vec2>()
-            + self.scratch.source.capacity()
-            + self.scratch.fluid.capacity()
-            + self.scratch.order.capacity() * std::mem::size_of::<u32>()
+            + self.scratch.heap_bytes()
     }
 
     /// Gravity at time t, with the optional smooth ramp (½(1 − cos πt/T)).

@@ -95,6 +95,17 @@ fn nearest_image(dx: Real, period: Real) -> Real {
     }
 }
 
+/// Makes room for `additional` more elements, growing a full vector by an eighth of its length
+/// (at least 64 slots) instead of the standard library's doubling: buffers that grow to their
+/// size over the first steps and are then reused (neighbour rows, pair caches) hold about 6 %
+/// slack on average instead of about 40 %, for a few more reallocations while they grow.
+#[inline]
+pub fn reserve_with_slack<T>(buffer: &mut Vec<T>, additional: usize) {
+    if buffer.capacity() - buffer.len() < additional {
+        buffer.reserve_exact(additional.max(buffer.len() / 8 + 64));
+    }
+}
+
 /// Placement of the cells: copied into parallel closures.
 #[derive(Clone, Copy, Debug)]
 struct Grid {
@@ -342,6 +353,7 @@ impl NeighbourSearch {
                                 d.x = nearest_image(d.x, grid.period_x);
                             }
                             if d.x * d.x + d.y * d.y < r2 {
+                                reserve_with_slack(nbrs, 1);
                                 nbrs.push(j);
                             }
                         }

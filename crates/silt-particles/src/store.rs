@@ -547,6 +547,26 @@ impl Particles {
         self.kind.iter().filter(|&&k| k == kind).count()
     }
 
+    /// Gives back the columns' spare capacity (a store filled particle by particle holds up to
+    /// twice its length): for a store that is now as large as it will stay, or that grows only
+    /// at open boundaries, where the columns then grow again as needed.
+    pub fn shrink_to_fit(&mut self) {
+        self.id.shrink_to_fit();
+        self.kind.shrink_to_fit();
+        self.phase.shrink_to_fit();
+        self.body.shrink_to_fit();
+        self.position.shrink_to_fit();
+        self.velocity.shrink_to_fit();
+        self.pressure.shrink_to_fit();
+        self.density.shrink_to_fit();
+        self.viscosity.shrink_to_fit();
+        self.number_density.shrink_to_fit();
+        self.evolved_number_density.shrink_to_fit();
+        self.solid_fraction.shrink_to_fit();
+        self.pore_pressure.shrink_to_fit();
+        self.tracer.shrink_to_fit();
+    }
+
     /// Approximate heap bytes held per particle by the columns (capacity, not length).
     pub fn heap_bytes(&self) -> usize {
         use std::mem::size_of;

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::{DIM_REAL, Real, Vec2};
 use silt_operators::{Weight, divergence};
-use silt_particles::{CellOrder, Kind};
+use silt_particles::{CellOrder, Kind, reserve_with_slack};
 use std::ops::Range;
 
 /// The linear solver of the pressure system.
@@ -552,8 +552,10 @@ impl MatrixFree {
                             let g = x_ij * (-s.weight.derivative(r) / r);
                             let pair = Pair { g: [g.x as f32, g.y as f32], j };
                             if input.kind[j as usize] == Kind::Dummy {
+                                reserve_with_slack(&mut block.dummies, 1);
                                 block.dummies.push(pair);
                             } else {
+                                reserve_with_slack(&mut block.pairs, 1);
                                 block.pairs.push(pair);
                                 self_term += g;
                                 sum += w_inv(j as usize) * g.norm_squared();
@@ -561,6 +563,7 @@ impl MatrixFree {
                         }
                     }
                     block.movable.push(block.pairs.len() as u32);
+                    reserve_with_slack(&mut block.pairs, block.dummies.len());
                     block.pairs.extend_from_slice(&block.dummies);
                     // A wall particle beside moving boundary particles (an inflow buffer sliding
                     // along the bed, a moving gate) with no fluid particle within 1.5 l0: its n*

@@ -419,6 +419,30 @@ mod tests {
     use super::*;
     use silt_math::vec2;
 
+    #[test]
+    fn a_buffer_grown_with_slack_holds_at_most_an_eighth_spare() {
+        // Doubling would leave up to the whole length spare (8,192 slots for 4,097 elements).
+        let mut buffer: Vec<u32> = Vec::new();
+        let mut reallocations = 0;
+        for k in 0..100_000u32 {
+            let capacity = buffer.capacity();
+            reserve_with_slack(&mut buffer, 1);
+            reallocations += usize::from(buffer.capacity() != capacity);
+            buffer.push(k);
+            assert!(
+                buffer.capacity() <= buffer.len() + buffer.len() / 8 + 64,
+                "len {}, capacity {}",
+                buffer.len(),
+                buffer.capacity()
+            );
+        }
+        // Still geometric growth: about log(100,000 / 64) / log(9/8) reallocations, not one per push.
+        assert!(reallocations < 80, "{reallocations} reallocations");
+        // Room for a whole slice at once.
+        reserve_with_slack(&mut buffer, 50_000);
+        assert!(buffer.capacity() >= buffer.len() + 50_000);
+    }
+
     fn sorted_rows(list: &NeighbourList) -> Vec<Vec<u32>> {
         (0..list.n_particles())
             .map(|i| {

@@ -378,11 +378,9 @@ fn alternate(
     Ok(medians)
 }
 
+/// The median of a few figures (the scaling report's own).
 fn median_of(v: &[f64]) -> f64 {
-    let mut sorted = v.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let n = sorted.len();
-    if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) }
+    scaling::median(v.to_vec())
 }
 
 /// Round-by-round medians in ms, for the printout.

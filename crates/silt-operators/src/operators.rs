@@ -149,30 +149,20 @@ pub fn gradient_conservative_rows<W: Weight>(
             let x_ij = stencil.separation(i, j);
             let r2 = x_ij.norm_squared();
             if r2 < r_e * r_e && r2 > 0.0 {
-                g += conservative_term(stencil.weight, field, artificial.as_ref(), l0, i, j, x_ij, r2);
+                let pair = conservative_pair(field, artificial.as_ref(), l0, i, j, x_ij, r2);
+                g += conservative_term(stencil.weight, pair, x_ij, r2);
             }
         }
         g * scale
     });
 }
 
-/// Pair `(i, j)`'s term of [`gradient_conservative`] without its scale,
-/// `x_ij (p_i + p_j + q_ij) (−w'(r)/r)`: one expression for the plain and the fused pass, so that
-/// both give the same bits.
-#[allow(clippy::too_many_arguments)]
+/// Pair `(i, j)`'s term of [`gradient_conservative`] without its scale, `x_ij pair (−w'(r)/r)`
+/// for the pair pressure `pair` ([`conservative_pair`]): one expression for the plain and the
+/// fused pass, so that both give the same bits.
 #[inline(always)]
-fn conservative_term<W: Weight>(
-    weight: W,
-    field: &[Real],
-    artificial: Option<&ArtificialViscosity<'_>>,
-    l0: Real,
-    i: usize,
-    j: usize,
-    x_ij: Vec2,
-    r2: Real,
-) -> Vec2 {
+fn conservative_term<W: Weight>(weight: W, pair: Real, x_ij: Vec2, r2: Real) -> Vec2 {
     let r = r2.sqrt();
-    let pair = conservative_pair(field, artificial, l0, i, j, x_ij, r2);
     x_ij * (pair * -weight.derivative(r) / r)
 }
 
@@ -250,7 +240,8 @@ pub fn viscous_minus_pressure_gradient<W: Weight>(
         stencil.for_each_neighbour_within(i, |j, x_ij, r2| {
             viscous += viscous_pair(viscosity, fluid, velocity, mu_i, u_i, j, stencil.weight.weight(r2.sqrt()));
             if source[j] {
-                gradient += conservative_term(stencil.weight, pressure, artificial.as_ref(), l0, i, j, x_ij, r2);
+                let pair = conservative_pair(pressure, artificial.as_ref(), l0, i, j, x_ij, r2);
+                gradient += conservative_term(stencil.weight, pair, x_ij, r2);
             }
         });
         *gradient_out = gradient * gradient_scale;

@@ -10,7 +10,7 @@ use crate::krylov::BlockedCg;
 use crate::split::Split;
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
-use silt_operators::{Stencil, Weight};
+use silt_operators::{Stencil, Weight, compression_factor};
 use silt_particles::CellOrder;
 
 /// How the viscous term of the prediction is integrated.
@@ -47,6 +47,9 @@ pub(crate) struct ViscousSystem<'a, W: Weight> {
     pub density: &'a [Real],
     /// Mirrored velocities of boundary particles (fluid entries unused).
     pub wall_velocity: &'a [Vec2],
+    /// The number density of the compression weight of the pairs (see
+    /// `silt_operators::viscous_term_weighted`); none: the plain term.
+    pub compression: Option<&'a [Real]>,
     pub dt: Real,
     /// The order of the solve's sums (the neighbour grid's, canonical).
     pub order: CellOrder<'a>,
@@ -66,16 +69,21 @@ impl ImplicitViscosity {
     ) -> usize {
         let n = velocity.len();
         let s = &system.stencil;
-        let scale = 4.0 * silt_math::DIM_REAL / (s.reference.lambda * s.reference.n0);
+        let n0 = s.reference.n0;
+        let scale = 4.0 * silt_math::DIM_REAL / (s.reference.lambda * n0);
         let dt = system.dt;
         let (mu, fluid, rho, ghost) = (system.viscosity, system.fluid, system.density, system.wall_velocity);
+        let compression = system.compression;
         let u_hat: &[Vec2] = velocity;
         self.system.assemble(n, |i, pairs| {
             if !fluid[i] {
                 return (1.0, u_hat[i]);
             }
             let (mut sum, mut walls) = (0.0, Vec2::zeros());
+            let factor_i = compression_factor(compression, n0, i);
             s.for_each_pair(i, |j, _, _, w| {
+                // Times 1 without a compression weight: the same bits as the plain term.
+                let w = w * (factor_i * compression_factor(compression, n0, j));
                 if fluid[j] {
                     let m = mu[i] + mu[j];
                     if m > 0.0 {
@@ -100,7 +108,7 @@ impl ImplicitViscosity {
 mod tests {
     use super::*;
     use silt_math::vec2;
-    use silt_operators::{Kernel, Reference, viscous_term};
+    use silt_operators::{Kernel, Reference, viscous_term, viscous_term_weighted};
     use silt_particles::{NeighbourList, NeighbourSearch};
 
     #[test]
@@ -140,6 +148,7 @@ mod tests {
             fluid: &fluid,
             density: &density,
             wall_velocity: &wall,
+            compression: None,
             dt,
             order: search.cell_columns(),
         };
@@ -162,5 +171,23 @@ mod tests {
             (0..positions.len()).filter(|&i| fluid[i]).partition(|&i| heavy(positions[i]));
         let mean = |v: &[usize]| v.iter().map(|&i| change(i)).sum::<Real>() / v.len() as Real;
         assert!(mean(&sediment) > 10.0 * mean(&water));
+
+        // With a compression weight (number densities 4 % either side of n0), the solve keeps
+        // to the weighted explicit operator.
+        let n0 = stencil.reference.n0;
+        let compression: Vec<Real> =
+            positions.iter().map(|x| n0 * (1.0 + 0.04 * (97.0 * x.x + 53.0 * x.y).sin())).collect();
+        let weighted = ViscousSystem { compression: Some(&compression), ..system };
+        let mut u_weighted = u_hat.clone();
+        let iterations = solver.solve(&weighted, &mut u_weighted, 1e-12, 2000, None);
+        assert!(iterations > 1 && iterations < 2000, "{iterations} iterations");
+        viscous_term_weighted(&stencil, &viscosity, &fluid, &u_weighted, Some(&compression), &mut lap);
+        let mut worst: Real = 0.0;
+        for i in (0..positions.len()).filter(|&i| fluid[i]) {
+            let r = u_weighted[i] * density[i] - lap[i] * dt - u_hat[i] * density[i];
+            worst = worst.max(r.norm() / density[i]);
+        }
+        assert!(worst < 1e-9, "largest residual with the weight {worst:e} m/s");
+        assert!(u_weighted.iter().zip(&u).any(|(a, b)| (a - b).norm() > 1e-9));
     }
 }

@@ -21,5 +21,5 @@ pub use kernels::{Kernel, KernelWeight, Koshizuka1996, Reference, Weight, Wendla
 pub use operators::{
     ArtificialViscosity, Stencil, ViscousAndPressure, compression_factor, divergence, gradient, gradient_conservative,
     gradient_conservative_rows, gradient_min, laplacian, no_slip_velocity, number_density, strain_rate,
-    strain_rate_corrected, viscous_minus_pressure_gradient, viscous_term,
+    strain_rate_corrected, viscous_minus_pressure_gradient, viscous_term, viscous_term_weighted,
 };

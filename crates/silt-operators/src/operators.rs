@@ -237,11 +237,11 @@ pub struct ViscousAndPressure<'a> {
     /// The share of the pressure gradient taken.
     pub share: Real,
     /// The number density the pressures come from, for the compression weight of
-    /// [`gradient_conservative_rows`] (none: the plain form).
+    /// [`gradient_conservative_rows`] and [`viscous_term_weighted`] (none: the plain forms).
     pub compression: Option<&'a [Real]>,
 }
 
-/// [`viscous_term`] and [`gradient_conservative_rows`] on the fluid rows in one pass over the
+/// [`viscous_term_weighted`] and [`gradient_conservative_rows`] on the fluid rows in one pass over the
 /// neighbours, to the bit the same as the two taken apart: `gradient` gets `⟨∇p⟩_i` and `force`
 /// `⟨∇·(μ∇u)⟩_i − share · ⟨∇p⟩_i` (the predictor takes both at x^k). Rows outside `fluid` are
 /// zero in both.
@@ -268,9 +268,11 @@ pub fn viscous_minus_pressure_gradient<W: Weight>(
         // r² as the viscous term's `for_each_pair` writes it and as the gradient's `norm_squared`
         // does: the same bits.
         stencil.for_each_neighbour_within(i, |j, x_ij, r2| {
-            viscous += viscous_pair(viscosity, fluid, velocity, mu_i, u_i, j, stencil.weight.weight(r2.sqrt()));
+            // Times 1 without a compression weight: the same bits as the plain sums.
+            let weight = factor_i * compression_factor(compression, n0, j);
+            let w = stencil.weight.weight(r2.sqrt()) * weight;
+            viscous += viscous_pair(viscosity, fluid, velocity, mu_i, u_i, j, w);
             if source[j] {
-                let weight = factor_i * compression_factor(compression, n0, j);
                 let pair = conservative_pair(pressure, weight, artificial.as_ref(), l0, i, j, x_ij, r2);
                 gradient += conservative_term(stencil.weight, pair, x_ij, r2);
             }
@@ -342,14 +344,36 @@ pub fn viscous_term<W: Weight>(
     velocity: &[Vec2],
     out: &mut [Vec2],
 ) {
-    let scale = 4.0 * DIM_REAL / (stencil.reference.lambda * stencil.reference.n0);
+    viscous_term_weighted(stencil, viscosity, fluid, velocity, None, out);
+}
+
+/// [`viscous_term`] with each pair weighted by its compression, `(n0/max(n_i, n0))
+/// (n0/max(n_j, n0))` ([`compression_factor`]), as the pressure gradient's pairs are (see
+/// [`gradient_conservative_rows`]): in a fluid compressed by `n/n0 = 1 + ε` the Laplacian
+/// normalised by the rest lattice reads `(1 + ε)` times the true one, and the acceleration,
+/// taken with the rest density, another `1 + ε`. The weight is symmetric, so the pair forces
+/// stay equal and opposite. Without `compression` it is [`viscous_term`], bit for bit.
+pub fn viscous_term_weighted<W: Weight>(
+    stencil: &Stencil<'_, W>,
+    viscosity: &[Real],
+    fluid: &[bool],
+    velocity: &[Vec2],
+    compression: Option<&[Real]>,
+    out: &mut [Vec2],
+) {
+    let n0 = stencil.reference.n0;
+    let scale = 4.0 * DIM_REAL / (stencil.reference.lambda * n0);
     rows(out, |i| {
         let (mu_i, u_i) = (viscosity[i], velocity[i]);
         let mut sum = Vec2::zeros();
         if !fluid[i] {
             return sum;
         }
-        stencil.for_each_pair(i, |j, _, _, w| sum += viscous_pair(viscosity, fluid, velocity, mu_i, u_i, j, w));
+        let factor_i = compression_factor(compression, n0, i);
+        stencil.for_each_pair(i, |j, _, _, w| {
+            let w = w * (factor_i * compression_factor(compression, n0, j));
+            sum += viscous_pair(viscosity, fluid, velocity, mu_i, u_i, j, w)
+        });
         sum * scale
     });
 }
@@ -486,6 +510,25 @@ mod tests {
         Lattice { positions, interior, list, spacing }
     }
 
+    /// A reproducible source of numbers uniform in [−0.5, 0.5) (a linear congruential generator).
+    fn uniform(seed: u64) -> impl FnMut() -> Real {
+        let mut state = seed;
+        move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as Real / (1u64 << 53) as Real - 0.5
+        }
+    }
+
+    /// An m × m lattice of spacing `L0` with each particle moved by up to `jitter` L0 in x and
+    /// y (its list holds the pairs within 1.2 r_e of the lattice, enough for the jitter).
+    fn jittered_lattice(m: usize, w: KernelWeight, jitter: Real, next: &mut impl FnMut() -> Real) -> Lattice {
+        let mut lat = lattice(m, L0, w.influence_radius() * 1.2);
+        for x in lat.positions.iter_mut() {
+            *x += vec2(next(), next()) * (jitter * L0);
+        }
+        lat
+    }
+
     fn kernels(spacing: Real) -> Vec<KernelWeight> {
         let mut k = Vec::new();
         for ratio in [2.1, 3.1, 4.0] {
@@ -576,15 +619,8 @@ mod tests {
     #[test]
     fn compression_weight_scales_compressed_pairs_and_keeps_momentum() {
         let w = Kernel::Koshizuka1996.with_radius(2.1 * L0);
-        let mut lat = lattice(16, L0, w.influence_radius() * 1.2);
-        let mut state = 5u64;
-        let mut next = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (state >> 11) as Real / (1u64 << 53) as Real - 0.5
-        };
-        for x in lat.positions.iter_mut() {
-            *x += vec2(next(), next()) * (0.2 * L0);
-        }
+        let mut next = uniform(5);
+        let lat = jittered_lattice(16, w, 0.2, &mut next);
         let s = stencil(&lat, w);
         let n0 = s.reference.n0;
         let p: Vec<Real> = lat.positions.iter().map(|x| 9810.0 * (0.2 - x.y) + 100.0 * next()).collect();
@@ -610,6 +646,39 @@ mod tests {
         let scale: Real = weighted.iter().map(|v| v.norm()).sum();
         assert!(total.norm() < 1e-12 * scale, "net force {total:?} against {scale}");
         assert!(weighted.iter().zip(&plain).any(|(g, q)| g != q));
+    }
+
+    #[test]
+    fn compression_weight_scales_the_viscous_term_and_keeps_momentum() {
+        let w = Kernel::Wendland1995.with_radius(2.1 * L0);
+        let mut next = uniform(9);
+        let lat = jittered_lattice(16, w, 0.2, &mut next);
+        let s = stencil(&lat, w);
+        let n0 = s.reference.n0;
+        let n = lat.positions.len();
+        let all = vec![true; n];
+        let viscosity: Vec<Real> = (0..n).map(|k| if k % 3 == 0 { 20.0 } else { 2.0 }).collect();
+        let velocity: Vec<Vec2> = lat.positions.iter().map(|x| vec2(x.y * x.y * 40.0 + 0.1 * next(), next())).collect();
+        let mut plain = vec![Vec2::zeros(); n];
+        viscous_term(&s, &viscosity, &all, &velocity, &mut plain);
+        // Every particle compressed by the same 1 %: each pair weighs 1/1.01², so the term does.
+        let uniform = vec![1.01 * n0; n];
+        let mut weighted = vec![Vec2::zeros(); n];
+        viscous_term_weighted(&s, &viscosity, &all, &velocity, Some(&uniform), &mut weighted);
+        for (v, q) in weighted.iter().zip(&plain) {
+            assert!((v * (1.01 * 1.01) - q).norm() <= 1e-12 * q.norm().max(1.0), "{v:?} against {q:?}");
+        }
+        // Expanded particles (n < n0) keep the plain form, bit for bit.
+        let expanded = vec![0.9 * n0; n];
+        viscous_term_weighted(&s, &viscosity, &all, &velocity, Some(&expanded), &mut weighted);
+        assert_eq!(weighted, plain);
+        // A compression varying from particle to particle: the pair forces stay equal and opposite.
+        let varied: Vec<Real> = (0..n).map(|_| n0 * (1.0 + 0.04 * next())).collect();
+        viscous_term_weighted(&s, &viscosity, &all, &velocity, Some(&varied), &mut weighted);
+        let total: Vec2 = weighted.iter().sum();
+        let scale: Real = weighted.iter().map(|v| v.norm()).sum();
+        assert!(total.norm() < 1e-12 * scale, "net force {total:?} against {scale}");
+        assert!(weighted.iter().zip(&plain).any(|(v, q)| v != q));
     }
 
     #[test]
@@ -803,11 +872,7 @@ mod tests {
         // A jittered lattice with a free edge: eq. 6 is off there, the corrected form is exact
         // for u = (a x + b y, c x − a y) at every particle with a two-dimensional stencil.
         let (a, b, c) = (0.7, 4.0, -1.3);
-        let mut state = 9u64;
-        let mut next = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (state >> 11) as Real / (1u64 << 53) as Real - 0.5
-        };
+        let mut next = uniform(9);
         for w in kernels(L0) {
             let mut lat = lattice(16, L0, w.influence_radius() * 1.2);
             for x in lat.positions.iter_mut() {
@@ -835,11 +900,7 @@ mod tests {
         // walls (the first and last rows), dummies that carry no pressure (the first column),
         // two viscosities, approaching and receding pairs for the artificial viscosity, a
         // periodic-free support and a share other than one.
-        let mut state = 17u64;
-        let mut next = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (state >> 11) as Real / (1u64 << 53) as Real - 0.5
-        };
+        let mut next = uniform(17);
         for w in kernels(L0) {
             let m = 14;
             let mut lat = lattice(m, L0, w.influence_radius() * 1.2);
@@ -866,8 +927,8 @@ mod tests {
             };
             let share = 0.7;
             let (mut viscous, mut gradient) = (vec![Vec2::zeros(); n], vec![Vec2::zeros(); n]);
-            viscous_term(&s, &viscosity, &fluid, &velocity, &mut viscous);
             let compression = Some(number_density.as_slice());
+            viscous_term_weighted(&s, &viscosity, &fluid, &velocity, compression, &mut viscous);
             gradient_conservative_rows(
                 &s,
                 &pressure,

@@ -257,12 +257,13 @@ pub struct Policy {
     pub dummies_carry_pressure: bool,
     /// Where the fluid's number density given to the solver comes from.
     pub density_evolution: DensityEvolution,
-    /// Whether the conservative gradient weights each pair's pressures by the compression of
-    /// both particles, `(n0 / max(n_i, n0)) (n0 / max(n_j, n0))` with the number density the
-    /// pressures came from (`silt_operators::gradient_conservative_rows`): a method whose
-    /// pressure follows the fluid's compression then pushes on a compressed particle with the
-    /// gradient of its own density.
-    pub compression_weighted_gradient: bool,
+    /// Whether the conservative gradient and the viscous term weight each pair by the
+    /// compression of both particles, `(n0 / max(n_i, n0)) (n0 / max(n_j, n0))` with the number
+    /// density the pressures came from (`silt_operators::gradient_conservative_rows`,
+    /// `silt_operators::viscous_term_weighted`): a method whose fluid compresses then pushes,
+    /// and shears, a compressed particle with the stresses of its own density, not those of
+    /// the rest lattice.
+    pub compression_weight: bool,
 }
 
 /// Where the number density `n*` that a solver turns into pressure comes from, for fluid

@@ -200,7 +200,7 @@ impl PpeParams {
             buffer_pressure: BufferPressure::SolvedAsWall,
             dummies_carry_pressure: false,
             density_evolution: DensityEvolution::Positions,
-            compression_weighted_gradient: false,
+            compression_weight: false,
         }
     }
 }

@@ -52,14 +52,19 @@ pub struct WcParams {
     /// [`DensityEvolution::Continuity`] for the δ-MPS term).
     #[serde(default)]
     pub density: DensityEvolution,
-    /// Weight the conservative gradient's pairs by their compression (default true; see
-    /// [`crate::Policy::compression_weighted_gradient`]). MPS divides by the rest number density n0
-    /// and takes the rest density for the acceleration, so that in a fluid compressed by
-    /// n/n0 = 1 + ε its pressure gradient counts ε more neighbours and pushes on ε more mass
-    /// than there is: at rest the pressure then supports the weight with a gradient low by
-    /// about 2ε, and the hydrostatic bottom pressure came out 1.0 % low at c0 = 10 √(gH)
-    /// (ε ≈ gH/c0² at the bottom), whatever the spacing. Weighted, on the quick validation's
-    /// tank: 0.04 % (observed order 0.17 → 1.57); two-layer tank 1.24 % → 0.27 %.
+    /// Weight the pairs of the conservative gradient and of the viscous term by their
+    /// compression (default true; see [`crate::Policy::compression_weight`]). MPS divides by
+    /// the rest number density n0 and takes the rest density for the acceleration, so that in
+    /// a fluid compressed by n/n0 = 1 + ε its pressure gradient and its Laplacian count ε more
+    /// neighbours and push on ε more mass than there is. At rest the pressure then supports the
+    /// weight with a gradient low by about 2ε, and the hydrostatic bottom pressure came out
+    /// 1.0 % low at c0 = 10 √(gH) (ε ≈ gH/c0² at the bottom), whatever the spacing; weighted,
+    /// on the quick validation's tank: 0.04 % (observed order 0.17 → 1.57); two-layer tank
+    /// 1.24 % → 0.27 %. In a sheared layer the viscous stress came out about 2ε too strong:
+    /// the 24° μ(I) incline ran at 0.81 of Bagnold's surface speed (0.86 weighted; L2 error
+    /// 15.1 → 10.1 %, observed order 0.27 → 0.46), and the Newtonian film's 0.5 % too slow
+    /// hid a first-order error of the other sign (weighted, WC and the PPE agree: 0.75 % and
+    /// 0.46 % too fast at l0 5 mm, 0.43 % and 0.23 % at 2.5 mm).
     #[serde(default = "default_true")]
     pub compression_weight: bool,
 }
@@ -106,7 +111,7 @@ impl WcParams {
             buffer_pressure: BufferPressure::FromAdjacentFluid,
             dummies_carry_pressure: self.wall_pressure == WallPressure::Extrapolated,
             density_evolution: self.density,
-            compression_weighted_gradient: self.compression_weight,
+            compression_weight: self.compression_weight,
         }
     }
 }

@@ -14,7 +14,7 @@ use silt_math::{Real, Sym2, Vec2};
 use silt_operators::{
     ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, ViscousAndPressure, Weight, continuity_rate,
     gradient_conservative_rows, gradient_min, no_slip_velocity, number_density, strain_rate_corrected,
-    viscous_minus_pressure_gradient, viscous_term,
+    viscous_minus_pressure_gradient, viscous_term_weighted,
 };
 use silt_particles::{Kind, Particles};
 use silt_pressure::{BufferPressure, DensityEvolution, Policy, PressureGradient, PressureInput, PressureReport};
@@ -237,6 +237,16 @@ impl Modules {
 
 /// Gives every particle whose solid fraction is not yet set (NaN: at t = 0, or pushed by an
 /// inlet since) the sediment's initial packing, or 0 outside the sediment.
+/// [`Simulation::compression`] from the fields it reads, for where `self` is borrowed apart.
+fn compression_of<'a>(
+    policy: Policy,
+    continuity: bool,
+    number_density: &'a [Real],
+    evolved_number_density: &'a [Real],
+) -> Option<&'a [Real]> {
+    policy.compression_weight.then_some(if continuity { evolved_number_density } else { number_density })
+}
+
 fn fill_initial_fraction(particles: &mut Particles, settings: &PoreSettings) {
     let (kind, phase) = (&particles.kind, &particles.phase);
     particles.solid_fraction.par_iter_mut().enumerate().with_min_len(MIN_ROWS).for_each(|(k, phi)| {
@@ -551,11 +561,12 @@ impl Simulation {
         } else if !explicit {
             force.par_iter_mut().for_each(|f| *f = Vec2::zeros());
         } else {
-            viscous_term(
+            viscous_term_weighted(
                 &self.stencil(),
                 &self.particles.viscosity,
                 &self.scratch.fluid,
                 &self.scratch.shear_velocity,
+                self.compression(),
                 &mut force,
             );
         }
@@ -586,6 +597,12 @@ impl Simulation {
                     fluid: &self.scratch.fluid,
                     density: &self.particles.density,
                     wall_velocity: &self.scratch.shear_velocity,
+                    compression: compression_of(
+                        self.pressure.policy(),
+                        self.modules.continuity.is_some(),
+                        &self.particles.number_density,
+                        &self.particles.evolved_number_density,
+                    ),
                     dt,
                     order: self.search.cell_columns(),
                 };
@@ -867,16 +884,16 @@ impl Simulation {
     }
 
     /// The number density the pressures came from (the continuity equation's when it is on),
-    /// when the pressure policy weights the gradient's pairs by their compression.
+    /// when the pressure policy weights the gradient's and the viscous term's pairs by their
+    /// compression.
     pub(crate) fn compression(&self) -> Option<&[Real]> {
         let p = &self.particles;
-        self.pressure.policy().compression_weighted_gradient.then(|| {
-            if self.modules.continuity.is_some() {
-                p.evolved_number_density.as_slice()
-            } else {
-                p.number_density.as_slice()
-            }
-        })
+        compression_of(
+            self.pressure.policy(),
+            self.modules.continuity.is_some(),
+            &p.number_density,
+            &p.evolved_number_density,
+        )
     }
 
     /// The artificial viscous pressure of the conservative gradient, when switched on.

@@ -14,7 +14,7 @@ use serde::Serialize;
 use silt_math::{Real, Vec2};
 use silt_operators::{KernelWeight, Reference};
 use silt_parallel::Processes;
-use silt_particles::{Kind, NeighbourList, NeighbourSearch, Particles};
+use silt_particles::{Kind, NeighbourList, NeighbourSearch, Particles, StepSnapshot};
 use silt_pressure::{CflSignal, Method, Policy, PressureReport, PressureSolver};
 use silt_rheology::Rheology;
 use stages::Modules;
@@ -149,7 +149,7 @@ pub struct Simulation {
     modules: Modules,
     /// Inlets, outlets and sinks.
     open: OpenBoundaries,
-    last_good: Particles,
+    last_good: StepSnapshot,
     initial_mechanical_energy: Real,
     energy_floor: Real,
     last_report: StepReport,
@@ -247,7 +247,7 @@ impl Simulation {
             scratch: Scratch::default(),
             modules,
             open,
-            last_good: Particles::new(),
+            last_good: StepSnapshot::new(),
             initial_mechanical_energy: 0.0,
             energy_floor: 0.0,
             last_report: StepReport::default(),
@@ -637,7 +637,7 @@ impl Simulation {
         self.open.sides()
     }
 
-    /// Approximate heap bytes held by the simulation (state, last good copy, neighbour structures,
+    /// Approximate heap bytes held by the simulation (state, last good columns, neighbour structures,
     /// the step's scratch and the pressure solver's caches; not the optional modules' buffers).
     pub fn heap_bytes(&self) -> usize {
         self.pressure.heap_bytes()
@@ -698,8 +698,13 @@ impl Simulation {
     /// Advances one step. On failure the state is put back to the last good one (before the step)
     /// and the diagnosis returned.
     pub fn step(&mut self) -> Result<&StepReport, Divergence> {
-        self.last_good.copy_from(&self.particles);
         let (time, step) = (self.time, self.step);
+        // 1. Prepare (gates, open boundaries, locality) and 2. neighbours at x^k: every change
+        // of the particle set happens here, so that the last good state need keep only the
+        // columns the rest of the step changes (`StepSnapshot`). A failed step goes back to
+        // the state after it, the same instant t.
+        self.prepare(time);
+        self.last_good.capture(&self.particles);
         self.open.begin_step();
         match self.advance() {
             Ok(report) => {
@@ -713,7 +718,9 @@ impl Simulation {
                 {
                     d.position = Some((self.particles.position[i].x, self.particles.position[i].y));
                 }
-                std::mem::swap(&mut self.particles, &mut self.last_good);
+                self.last_good
+                    .restore(&mut self.particles)
+                    .expect("a step changes its particle set only before the snapshot");
                 // The list (and the positions it was built at) may have been rebuilt for a
                 // changed particle set: rebuild it for the restored one, so that the state
                 // saved at a divergence is consistent. A split run deals its restored
@@ -737,8 +744,7 @@ impl Simulation {
         let t = self.time;
         let gravity = self.gravity_at(t + 0.5 * dt);
 
-        // 1. Prepare: gates, open boundaries, locality; 2. neighbours at x^k; boundary motion.
-        self.prepare(t);
+        // (1 and 2, prepare and the neighbours at x^k, are in `step`.) Boundary motion.
         self.move_boundaries(t);
 
         // 3. Viscosity at x^k (no-slip mirror, flow-dependent viscosity when switched on), then

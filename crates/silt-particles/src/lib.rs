@@ -21,4 +21,6 @@ pub use neighbours::{
     CellOrder, NeighbourList, NeighbourSearch, brute_force_neighbours, brute_force_neighbours_periodic_x,
     reserve_with_slack,
 };
-pub use store::{BodyId, Kind, NewParticle, ParticleId, Particles, PhaseId, RecordError};
+pub use store::{
+    BodyId, Kind, NewParticle, ParticleId, Particles, PhaseId, RecordError, SnapshotMismatch, StepSnapshot,
+};

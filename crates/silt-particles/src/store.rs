@@ -477,7 +477,7 @@ impl Particles {
 
     /// Carries the evolved number density from now on: the column gets one entry per particle,
     /// NaN (not yet set) for those it did not have. Only a run with the continuity equation
-    /// needs it; the others save its 8 bytes per particle (16 with the last good copy).
+    /// needs it; the others save its 8 bytes per particle (16 with the last good columns).
     pub fn carry_evolved_number_density(&mut self) {
         self.carries_evolved = true;
         self.evolved_number_density.resize(self.len(), Real::NAN);
@@ -588,6 +588,86 @@ impl Particles {
     }
 }
 
+/// The columns of a [`Particles`] store that a time step changes once its particle set is fixed:
+/// positions, velocities, pressures, viscosities, number densities and the optional columns
+/// (the evolved number density, the solid fraction and pore pressure). Kept at the start of a
+/// step and put back if the step fails, it costs 56 bytes per particle (without the optional
+/// columns) where a whole copy of the store costs 78: the ids, kinds, phases, bodies, rest densities and tracers change only
+/// with the particle set (open boundaries, removed bodies, reordering), which a step changes
+/// before it [captures](Self::capture), never after.
+#[derive(Clone, Debug, Default)]
+pub struct StepSnapshot {
+    position: Vec<Vec2>,
+    velocity: Vec<Vec2>,
+    pressure: Vec<Real>,
+    viscosity: Vec<Real>,
+    number_density: Vec<Real>,
+    evolved_number_density: Vec<Real>,
+    solid_fraction: Vec<Real>,
+    pore_pressure: Vec<Real>,
+}
+
+impl StepSnapshot {
+    /// An empty snapshot.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Keeps the changing columns of `particles`, reusing this snapshot's allocations.
+    pub fn capture(&mut self, particles: &Particles) {
+        self.position.clone_from(&particles.position);
+        self.velocity.clone_from(&particles.velocity);
+        self.pressure.clone_from(&particles.pressure);
+        self.viscosity.clone_from(&particles.viscosity);
+        self.number_density.clone_from(&particles.number_density);
+        self.evolved_number_density.clone_from(&particles.evolved_number_density);
+        self.solid_fraction.clone_from(&particles.solid_fraction);
+        self.pore_pressure.clone_from(&particles.pore_pressure);
+    }
+
+    /// Puts the captured columns back into `particles` (by exchange: the snapshot then holds
+    /// the columns it replaced). The store must hold the particles it held at the
+    /// [capture](Self::capture), in the same order; a store of another length is refused,
+    /// unchanged.
+    pub fn restore(&mut self, particles: &mut Particles) -> Result<(), SnapshotMismatch> {
+        if self.position.len() != particles.len() {
+            return Err(SnapshotMismatch { captured: self.position.len(), present: particles.len() });
+        }
+        std::mem::swap(&mut self.position, &mut particles.position);
+        std::mem::swap(&mut self.velocity, &mut particles.velocity);
+        std::mem::swap(&mut self.pressure, &mut particles.pressure);
+        std::mem::swap(&mut self.viscosity, &mut particles.viscosity);
+        std::mem::swap(&mut self.number_density, &mut particles.number_density);
+        std::mem::swap(&mut self.evolved_number_density, &mut particles.evolved_number_density);
+        std::mem::swap(&mut self.solid_fraction, &mut particles.solid_fraction);
+        std::mem::swap(&mut self.pore_pressure, &mut particles.pore_pressure);
+        Ok(())
+    }
+
+    /// Heap bytes held (the capacity of every column).
+    pub fn heap_bytes(&self) -> usize {
+        use std::mem::size_of;
+        (self.position.capacity() + self.velocity.capacity()) * size_of::<Vec2>()
+            + (self.pressure.capacity()
+                + self.viscosity.capacity()
+                + self.number_density.capacity()
+                + self.evolved_number_density.capacity()
+                + self.solid_fraction.capacity()
+                + self.pore_pressure.capacity())
+                * size_of::<Real>()
+    }
+}
+
+/// A [`StepSnapshot`] restored into a store whose particle set has changed since the capture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("a step snapshot of {captured} particles cannot be restored into a store of {present}")]
+pub struct SnapshotMismatch {
+    /// Particles at the capture.
+    pub captured: usize,
+    /// Particles in the store.
+    pub present: usize,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -660,6 +740,40 @@ mod tests {
         assert!(p.solid_fraction.is_empty() && p.columns_consistent());
         copy.copy_from(&p);
         assert!(!copy.carries_pore_state() && copy.pore_pressure.is_empty());
+    }
+
+    #[test]
+    fn a_step_snapshot_puts_back_the_columns_a_step_changes() {
+        let mut p = Particles::new();
+        for k in 0..4 {
+            p.push(fluid_at(k as Real));
+        }
+        p.carry_pore_state();
+        p.pore_pressure = vec![1.0, 2.0, 3.0, 4.0];
+        p.pressure = vec![10.0, 20.0, 30.0, 40.0];
+        let before = p.clone();
+        let mut snapshot = StepSnapshot::new();
+        snapshot.capture(&p);
+        // What a step changes: positions, velocities, pressures, viscosities, number densities
+        // and the optional columns.
+        for i in 0..p.len() {
+            p.position[i] += vec2(0.5, -0.25);
+            p.velocity[i] = vec2(i as Real, 1.0);
+            p.pressure[i] = Real::NAN;
+            p.viscosity[i] = 7.0;
+            p.number_density[i] = 3.0;
+            p.pore_pressure[i] = -1.0;
+        }
+        snapshot.restore(&mut p).unwrap();
+        assert_eq!(format!("{p:?}"), format!("{before:?}"));
+        assert!(p.columns_consistent());
+        assert!(snapshot.heap_bytes() >= 4 * (2 * 16 + 4 * 8));
+        // A store whose particle set changed since the capture is refused, untouched.
+        snapshot.capture(&p);
+        p.push(fluid_at(9.0));
+        let grown = format!("{p:?}");
+        assert_eq!(snapshot.restore(&mut p), Err(SnapshotMismatch { captured: 4, present: 5 }));
+        assert_eq!(format!("{p:?}"), grown);
     }
 
     #[test]

@@ -112,7 +112,7 @@ pub struct RunSummary {
     pub particle_steps_per_second: f64,
     /// Frames written.
     pub n_frames: usize,
-    /// Heap held per particle at the end of the run [bytes]: the state, the last good copy, the
+    /// Heap held per particle at the end of the run [bytes]: the state, the last good columns, the
     /// neighbour structures, the step's scratch and the pressure solver's caches, as they have
     /// grown (`derived.memory_bytes_per_particle` is the estimate at set-up, before any step).
     pub memory_bytes_per_particle_at_end: f64,

@@ -130,6 +130,14 @@ impl CaseRun<'_> {
         run_scene(scene, self.scene_path, &self.run_dir.join(folder), self.options.progress, self.cost)
     }
 
+    /// Runs `scene`, a repeat of the case's own run that differs only in the order of its sums
+    /// (its reorder interval), into `<run folder>/<folder>`, not counted in the record's cost:
+    /// what a repeat adds is the spread of a metric over realisations of a flow that round-off
+    /// steers (a splash on a sensor), not another answer at another price.
+    pub fn run_repeat(&self, scene: &silt_scene::Scene, folder: &str) -> Result<(RunOutcome, usize), ValidationError> {
+        run_scene(scene, self.scene_path, &self.run_dir.join(folder), self.options.progress, &RunCost::default())
+    }
+
     /// A chart's data from the record, titled `<case>: <what>`.
     pub fn figure(&self, key: &str, what: &str, x_label: &str, y_label: &str, series: Vec<Series>) -> Figure {
         Figure {

@@ -5,10 +5,19 @@ use super::shared::{line, sim};
 use super::{CaseRun, CheckKind, Evaluation, Table};
 use crate::{ValidationError, metrics};
 use serde::{Deserialize, Serialize};
+use silt_runner::ProbeSeries;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Pressure probes and water-level probes against measured series, in `t √(g/H)` and
 /// `p/(ρgH)` or `h/H`.
+///
+/// With `repeats`, the case's run is repeated with each of those reorder intervals (the order
+/// of the sums changes, nothing else), and every relative error of the pressure sensors gets
+/// its median over the realisations (the case's own run and the repeats),
+/// `<metric>_median`, and their spread (largest minus smallest), `<metric>_spread`: a splash
+/// on a sensor a few millimetres high is steered by round-off, so that one realisation's
+/// arrival or mean pressure can move by more than its target's width.
 #[derive(Clone, Debug, Deserialize, Serialize)]
 pub struct PressureSensor {
     /// Reference height H [m].
@@ -20,6 +29,10 @@ pub struct PressureSensor {
     /// Water-level gauges: each a `WaterLevel` probe and its measured series (may be empty).
     #[serde(default)]
     pub water_levels: Vec<Gauge>,
+    /// Reorder intervals [steps] of the repeats of the case's run (none by default; not run
+    /// for the refinement study's spacings).
+    #[serde(default)]
+    pub repeats: Vec<u64>,
 }
 
 /// One probe and its measured series.
@@ -67,9 +80,26 @@ fn peak_metrics(simulated: &[(f64, f64)], measured: &[(f64, f64)], mut insert: i
 }
 
 /// A probe's series in the scaled variables: `(t √(g/H), value / scale)`.
-fn scaled(run: &CaseRun<'_>, probe: usize, time_scale: f64, scale: f64) -> Vec<(f64, f64)> {
-    let series = &run.main_run().0.series;
+fn scaled(series: &ProbeSeries, probe: usize, time_scale: f64, scale: f64) -> Vec<(f64, f64)> {
     series.time.iter().zip(&series.values[probe]).map(|(t, v)| (t * time_scale, v / scale)).collect()
+}
+
+/// The sensor metrics of one series, `<label>_<name>`: peak, arrival and the mean after it
+/// (as the case's own run gets them).
+fn sensor_metrics(label: &str, simulated: &[(f64, f64)], measured: &[(f64, f64)], mut insert: impl FnMut(String, f64)) {
+    let mut named = |name: &str, value: f64| insert(format!("{label}_{name}"), value);
+    peak_metrics(simulated, measured, &mut named);
+    arrival_metrics(simulated, measured, &mut named);
+}
+
+/// The median of `values` (NaN for none; a NaN among them sorts last).
+fn median(values: &mut [f64]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    values.sort_by(|a, b| a.total_cmp(b));
+    let mid = values.len() / 2;
+    if values.len() % 2 == 1 { values[mid] } else { 0.5 * (values[mid - 1] + values[mid]) }
 }
 
 impl CheckKind for PressureSensor {
@@ -78,13 +108,17 @@ impl CheckKind for PressureSensor {
     }
 
     fn evaluate(&self, run: &CaseRun<'_>, references: Vec<Table>) -> Result<Evaluation, ValidationError> {
-        let Self { height, density, sensors, water_levels } = self;
+        let Self { height, density, sensors, water_levels, repeats } = self;
         let mut out = Evaluation::default();
         let g = run.gravity();
         let time_scale = (g / height).sqrt();
         let mut references = references.into_iter();
         let method = run.method;
         let mut level_errors = Vec::new();
+        let main_series = &run.main_run().0.series;
+        let pressure_scale = density * g * height;
+        // The pressure sensors' measured series, kept for the repeats.
+        let mut sensor_references = Vec::new();
         for (gauges, is_pressure) in [(sensors, true), (water_levels, false)] {
             for gauge in gauges {
                 let measured = references.next().expect("read before the run");
@@ -92,14 +126,15 @@ impl CheckKind for PressureSensor {
                 let mut insert = |name: &str, value: f64| {
                     values.insert(format!("{}_{name}", gauge.label), value);
                 };
-                let scale = if is_pressure { density * g * height } else { *height };
-                let simulated = scaled(run, gauge.probe, time_scale, scale);
+                let scale = if is_pressure { pressure_scale } else { *height };
+                let simulated = scaled(main_series, gauge.probe, time_scale, scale);
                 // Compared over the simulated time window only.
                 let t_end = simulated.last().map_or(0.0, |s| s.0);
                 let measured: Vec<(f64, f64)> = measured.into_iter().filter(|m| m.0 <= t_end).collect();
                 let (what, y_label) = if is_pressure {
                     peak_metrics(&simulated, &measured, &mut insert);
                     arrival_metrics(&simulated, &measured, &mut insert);
+                    sensor_references.push((gauge, measured.clone()));
                     ("pressure", "p / (ρ g H)")
                 } else {
                     let (rms, samples) = metrics::rms_difference(&simulated, &measured);
@@ -117,6 +152,40 @@ impl CheckKind for PressureSensor {
                 ));
             }
         }
+        if !repeats.is_empty() && !run.refinement_run {
+            // Every relative error of the sensors, over the case's run and its repeats.
+            let mut realisations: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+            let mut keep = |name: String, value: f64| {
+                if name.ends_with("_rel_error") {
+                    realisations.entry(name).or_default().push(value);
+                }
+            };
+            for (gauge, _) in &sensor_references {
+                let prefix = format!("{}_", gauge.label);
+                for (name, &value) in out.values.range(prefix.clone()..).take_while(|(k, _)| k.starts_with(&prefix)) {
+                    keep(name.clone(), value);
+                }
+            }
+            for &interval in repeats {
+                let mut scene = run.scene.clone();
+                scene.numerics.reorder_interval = interval;
+                let (outcome, _) = run.run_repeat(&scene, &format!("reorder_{interval}"))?;
+                for (gauge, measured) in &sensor_references {
+                    let simulated = scaled(&outcome.series, gauge.probe, time_scale, pressure_scale);
+                    sensor_metrics(&gauge.label, &simulated, measured, &mut keep);
+                    let key = format!("{}_series", gauge.label);
+                    if let Some(figure) = out.figures.iter_mut().find(|f| f.key == key) {
+                        figure.series.push(line(sim(method, &format!(", reorder every {interval}")), simulated));
+                    }
+                }
+            }
+            for (name, mut values) in realisations {
+                let spread = values.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                    - values.iter().copied().fold(f64::INFINITY, f64::min);
+                out.values.insert(format!("{name}_median"), median(&mut values));
+                out.values.insert(format!("{name}_spread"), spread);
+            }
+        }
         if !level_errors.is_empty() {
             // NaN (a gauge with nothing compared) is the largest: it fails any tolerance.
             let worst = level_errors.iter().copied().fold(0.0, |a: f64, b| if b.is_nan() || b > a { b } else { a });
@@ -129,7 +198,27 @@ impl CheckKind for PressureSensor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::collections::BTreeMap;
+
+    #[test]
+    fn median_of_realisations() {
+        assert_eq!(median(&mut [0.3, 0.1, 0.2]), 0.2);
+        assert_eq!(median(&mut [0.4, 0.1, 0.2, 0.3]), 0.25);
+        assert!(median(&mut []).is_nan());
+        // A realisation whose metric is undefined (no arrival: NaN) sorts last.
+        assert_eq!(median(&mut [f64::NAN, 0.1, 0.2]), 0.2);
+    }
+
+    #[test]
+    fn sensor_metrics_are_named_by_the_sensor() {
+        let ramp: Vec<(f64, f64)> = (0..=40).map(|k| k as f64 * 0.05).map(|t| (t, (2.0 * t).min(2.0))).collect();
+        let mut values = BTreeMap::new();
+        sensor_metrics("sensor1", &ramp, &ramp, |k, v| {
+            values.insert(k, v);
+        });
+        assert_eq!(values["sensor1_arrival_rel_error"], 0.0);
+        assert_eq!(values["sensor1_peak_pressure_ratio"], 2.0);
+        assert!((values["sensor1_mean_pressure_after_arrival"] - 1.0).abs() < 1e-12);
+    }
 
     #[test]
     fn arrival_and_mean_after_it() {

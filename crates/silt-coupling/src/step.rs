@@ -695,8 +695,9 @@ impl Simulation {
         dt
     }
 
-    /// Advances one step. On failure the state is put back to the last good one (before the step)
-    /// and the diagnosis returned.
+    /// Advances one step. On failure the state is put back to the last good one (that of the
+    /// step's start, after its particle-set changes: the same instant) and the diagnosis
+    /// returned.
     pub fn step(&mut self) -> Result<&StepReport, Divergence> {
         let (time, step) = (self.time, self.step);
         // 1. Prepare (gates, open boundaries, locality) and 2. neighbours at x^k: every change

@@ -1,6 +1,6 @@
 //! Layers at rest (e.g. water over sediment) against layered hydrostatics.
 
-use super::shared::{line, pressure_figure, rest_metrics};
+use super::shared::{line, pressure_figure, probes_exist, rest_metrics};
 use super::{CaseRun, CheckKind, Evaluation, Table};
 use crate::{ValidationError, metrics};
 use serde::{Deserialize, Serialize};
@@ -14,6 +14,12 @@ pub struct LayeredHydrostatic {
     pub layers: Vec<(f64, f64)>,
     /// (probe index, probe height y [m]) of each pressure probe compared.
     pub probes: Vec<(usize, f64)>,
+    /// Index of a wall-load probe on the floor (`Probe::WallLoad`), if the scene has one,
+    /// against the weight of all the layers (`bottom_load_rel_error`, `bottom_load_noise_rel`):
+    /// a point probe reads the compression of the particles around it, which a rearranging
+    /// surface row changes, where the load is what the layers press on the floor.
+    #[serde(default)]
+    pub bottom_load_probe: Option<usize>,
     /// Start of the settled period [s].
     pub settled_after: f64,
     /// Tank inside, lower-left [m].
@@ -24,7 +30,7 @@ pub struct LayeredHydrostatic {
 
 impl CheckKind for LayeredHydrostatic {
     fn evaluate(&self, run: &CaseRun<'_>, _references: Vec<Table>) -> Result<Evaluation, ValidationError> {
-        let Self { layers, probes, settled_after, tank_min, tank_max } = self;
+        let Self { layers, probes, bottom_load_probe, settled_after, tank_min, tank_max } = self;
         let mut out = Evaluation::default();
         let (outcome, n_initial) = run.main_run();
         let series = &outcome.series;
@@ -41,6 +47,12 @@ impl CheckKind for LayeredHydrostatic {
             p
         };
         let bottom = exact(0.0);
+        probes_exist(probes.iter().map(|p| &p.0).chain(bottom_load_probe), series, run.case_dir)?;
+        if let Some(probe) = *bottom_load_probe {
+            let (mean, std) = metrics::mean_and_std_after(&series.time, &series.values[probe], *settled_after);
+            out.values.insert("bottom_load_rel_error".to_string(), (mean - bottom).abs() / bottom);
+            out.values.insert("bottom_load_noise_rel".to_string(), std / bottom);
+        }
         for &(probe, y) in probes {
             let (mean, std) = metrics::mean_and_std_after(&series.time, &series.values[probe], *settled_after);
             let expected = exact(y);

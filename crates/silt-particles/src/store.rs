@@ -438,27 +438,6 @@ impl Particles {
         }
     }
 
-    /// Copies `other` into `self`, reusing `self`'s allocations (for keeping a last good state).
-    pub fn copy_from(&mut self, other: &Particles) {
-        self.id.clone_from(&other.id);
-        self.kind.clone_from(&other.kind);
-        self.phase.clone_from(&other.phase);
-        self.body.clone_from(&other.body);
-        self.position.clone_from(&other.position);
-        self.velocity.clone_from(&other.velocity);
-        self.pressure.clone_from(&other.pressure);
-        self.density.clone_from(&other.density);
-        self.viscosity.clone_from(&other.viscosity);
-        self.number_density.clone_from(&other.number_density);
-        self.evolved_number_density.clone_from(&other.evolved_number_density);
-        self.carries_evolved = other.carries_evolved;
-        self.solid_fraction.clone_from(&other.solid_fraction);
-        self.pore_pressure.clone_from(&other.pore_pressure);
-        self.carries_pore = other.carries_pore;
-        self.tracer.clone_from(&other.tracer);
-        self.next_id = other.next_id;
-    }
-
     /// The id the next [`push`](Self::push) will give (one past every id ever given).
     pub fn next_id(&self) -> u64 {
         self.next_id
@@ -733,13 +712,8 @@ mod tests {
         assert_eq!(p.pore_pressure, vec![0.0, 10.0, -20.0]);
         p.retain(|k| k != 1);
         assert_eq!(p.pore_pressure, vec![0.0, -20.0]);
-        let mut copy = Particles::new();
-        copy.copy_from(&p);
-        assert!(copy.carries_pore_state() && copy.pore_pressure == p.pore_pressure && copy.columns_consistent());
         p.drop_pore_state();
         assert!(p.solid_fraction.is_empty() && p.columns_consistent());
-        copy.copy_from(&p);
-        assert!(!copy.carries_pore_state() && copy.pore_pressure.is_empty());
     }
 
     #[test]
@@ -793,16 +767,11 @@ mod tests {
         assert!(p.columns_consistent());
         assert!(p.evolved_number_density[0].is_nan());
         assert_eq!(&p.evolved_number_density[1..], &[2.0, 1.0]);
-        let mut copy = Particles::new();
-        copy.copy_from(&p);
-        assert!(copy.carries_evolved_number_density() && copy.columns_consistent());
         // A column of the wrong length is caught.
         p.evolved_number_density.pop();
         assert!(!p.columns_consistent());
         p.drop_evolved_number_density();
         assert!(p.evolved_number_density.is_empty() && p.columns_consistent());
-        copy.copy_from(&p);
-        assert!(!copy.carries_evolved_number_density() && copy.evolved_number_density.is_empty());
     }
 
     #[test]

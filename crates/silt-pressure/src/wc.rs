@@ -62,9 +62,10 @@ pub struct WcParams {
     /// on the quick validation's tank: 0.04 % (observed order 0.17 → 1.57); two-layer tank
     /// 1.24 % → 0.27 %. In a sheared layer the viscous stress came out about 2ε too strong:
     /// the 24° μ(I) incline ran at 0.81 of Bagnold's surface speed (0.86 weighted; L2 error
-    /// 15.1 → 10.1 %, observed order 0.27 → 0.46), and the Newtonian film's 0.5 % too slow
-    /// hid a first-order error of the other sign (weighted, WC and the PPE agree: 0.75 % and
-    /// 0.46 % too fast at l0 5 mm, 0.43 % and 0.23 % at 2.5 mm).
+    /// 15.1 → 10.1 %, observed order 0.27 → 0.46); weighted, the Newtonian film comes out too
+    /// fast by a first-order error of the same sign as the PPE's (0.75 % against 0.46 % at l0
+    /// 5 mm, 0.43 % against 0.23 % at 2.5 mm), which the too-strong viscosity used to offset
+    /// (its L2 error 0.28 % before, 0.71 % after at 5 mm; order 0.67 → 0.99).
     #[serde(default = "default_true")]
     pub compression_weight: bool,
 }

@@ -1,8 +1,8 @@
 //! A tank at rest against hydrostatics.
 
-use super::shared::{line, pressure_figure, probes_exist, rest_metrics};
+use super::shared::{line, pressure_figure, probes_exist, rest_metrics, settled_metrics};
 use super::{CaseRun, CheckKind, Evaluation, Table};
-use crate::{ValidationError, metrics};
+use crate::ValidationError;
 use serde::{Deserialize, Serialize};
 
 /// A tank at rest against hydrostatics.
@@ -36,14 +36,10 @@ impl CheckKind for Hydrostatic {
         let g = run.gravity();
         let rho_g_h = density * g * depth;
         probes_exist([*bottom_probe].iter().chain(bottom_load_probe), series, run.case_dir)?;
-        let mut settled = |probe: usize, name: &str| {
-            let (mean, std) = metrics::mean_and_std_after(&series.time, &series.values[probe], *settled_after);
-            out.values.insert(format!("{name}_rel_error"), (mean - rho_g_h).abs() / rho_g_h);
-            out.values.insert(format!("{name}_noise_rel"), std / rho_g_h);
-        };
-        settled(*bottom_probe, "bottom_pressure");
+        let settled = (rho_g_h, rho_g_h);
+        settled_metrics(series, (*bottom_probe, *settled_after), settled, "bottom_pressure", &mut out.values);
         if let Some(probe) = *bottom_load_probe {
-            settled(probe, "bottom_load");
+            settled_metrics(series, (probe, *settled_after), settled, "bottom_load", &mut out.values);
         }
         rest_metrics(outcome, *n_initial, (g * depth).sqrt(), *tank_min, *tank_max, &mut out.values);
         let exact_line = vec![(rho_g_h, tank_min.1), (0.0, tank_min.1 + depth)];

@@ -1,8 +1,8 @@
 //! Layers at rest (e.g. water over sediment) against layered hydrostatics.
 
-use super::shared::{line, pressure_figure, probes_exist, rest_metrics};
+use super::shared::{line, pressure_figure, probes_exist, rest_metrics, settled_metrics};
 use super::{CaseRun, CheckKind, Evaluation, Table};
-use crate::{ValidationError, metrics};
+use crate::ValidationError;
 use serde::{Deserialize, Serialize};
 
 /// Layers at rest (e.g. water over sediment) against layered hydrostatics: the pressure at
@@ -49,15 +49,11 @@ impl CheckKind for LayeredHydrostatic {
         let bottom = exact(0.0);
         probes_exist(probes.iter().map(|p| &p.0).chain(bottom_load_probe), series, run.case_dir)?;
         if let Some(probe) = *bottom_load_probe {
-            let (mean, std) = metrics::mean_and_std_after(&series.time, &series.values[probe], *settled_after);
-            out.values.insert("bottom_load_rel_error".to_string(), (mean - bottom).abs() / bottom);
-            out.values.insert("bottom_load_noise_rel".to_string(), std / bottom);
+            settled_metrics(series, (probe, *settled_after), (bottom, bottom), "bottom_load", &mut out.values);
         }
         for &(probe, y) in probes {
-            let (mean, std) = metrics::mean_and_std_after(&series.time, &series.values[probe], *settled_after);
-            let expected = exact(y);
-            out.values.insert(format!("probe{probe}_pressure_rel_error"), (mean - expected).abs() / expected);
-            out.values.insert(format!("probe{probe}_pressure_noise_rel"), std / bottom);
+            let name = format!("probe{probe}_pressure");
+            settled_metrics(series, (probe, *settled_after), (exact(y), bottom), &name, &mut out.values);
         }
         let depth: f64 = layers.iter().map(|l| l.0).sum();
         rest_metrics(outcome, *n_initial, (g * depth).sqrt(), *tank_min, *tank_max, &mut out.values);

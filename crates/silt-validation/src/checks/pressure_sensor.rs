@@ -123,23 +123,21 @@ impl CheckKind for PressureSensor {
             for gauge in gauges {
                 let measured = references.next().expect("read before the run");
                 let values = &mut out.values;
-                let mut insert = |name: &str, value: f64| {
-                    values.insert(format!("{}_{name}", gauge.label), value);
-                };
                 let scale = if is_pressure { pressure_scale } else { *height };
                 let simulated = scaled(main_series, gauge.probe, time_scale, scale);
                 // Compared over the simulated time window only.
                 let t_end = simulated.last().map_or(0.0, |s| s.0);
                 let measured: Vec<(f64, f64)> = measured.into_iter().filter(|m| m.0 <= t_end).collect();
                 let (what, y_label) = if is_pressure {
-                    peak_metrics(&simulated, &measured, &mut insert);
-                    arrival_metrics(&simulated, &measured, &mut insert);
+                    sensor_metrics(&gauge.label, &simulated, &measured, |name, value| {
+                        values.insert(name, value);
+                    });
                     sensor_references.push((gauge, measured.clone()));
                     ("pressure", "p / (ρ g H)")
                 } else {
                     let (rms, samples) = metrics::rms_difference(&simulated, &measured);
-                    insert("water_level_rms_over_height", rms);
-                    insert("water_level_samples_compared", samples as f64);
+                    values.insert(format!("{}_water_level_rms_over_height", gauge.label), rms);
+                    values.insert(format!("{}_water_level_samples_compared", gauge.label), samples as f64);
                     level_errors.push(rms);
                     ("water level", "h / H")
                 };
@@ -160,21 +158,20 @@ impl CheckKind for PressureSensor {
                     realisations.entry(name).or_default().push(value);
                 }
             };
-            for (gauge, _) in &sensor_references {
-                let prefix = format!("{}_", gauge.label);
-                for (name, &value) in out.values.range(prefix.clone()..).take_while(|(k, _)| k.starts_with(&prefix)) {
-                    keep(name.clone(), value);
-                }
-            }
+            let mut repeated = Vec::new();
             for &interval in repeats {
                 let mut scene = run.scene.clone();
                 scene.numerics.reorder_interval = interval;
-                let (outcome, _) = run.run_repeat(&scene, &format!("reorder_{interval}"))?;
+                repeated.push((interval, run.run_repeat(&scene, &format!("reorder_{interval}"))?.0.series));
+            }
+            let realisations_series =
+                std::iter::once((None, main_series)).chain(repeated.iter().map(|(k, s)| (Some(*k), s)));
+            for (interval, series) in realisations_series {
                 for (gauge, measured) in &sensor_references {
-                    let simulated = scaled(&outcome.series, gauge.probe, time_scale, pressure_scale);
+                    let simulated = scaled(series, gauge.probe, time_scale, pressure_scale);
                     sensor_metrics(&gauge.label, &simulated, measured, &mut keep);
                     let key = format!("{}_series", gauge.label);
-                    if let Some(figure) = out.figures.iter_mut().find(|f| f.key == key) {
+                    if let (Some(interval), Some(figure)) = (interval, out.figures.iter_mut().find(|f| f.key == key)) {
                         figure.series.push(line(sim(method, &format!(", reorder every {interval}")), simulated));
                     }
                 }

@@ -77,6 +77,20 @@ pub(crate) fn rest_metrics(
     values.insert("fluid_particles_outside_tank".to_string(), outside as f64);
 }
 
+/// A probe's mean and standard deviation after `after` [s] against its `expected` value:
+/// `<name>_rel_error = |mean − expected| / expected` and `<name>_noise_rel = std / scale`.
+pub(crate) fn settled_metrics(
+    series: &silt_runner::ProbeSeries,
+    (probe, after): (usize, f64),
+    (expected, scale): (f64, f64),
+    name: &str,
+    values: &mut BTreeMap<String, f64>,
+) {
+    let (mean, std) = metrics::mean_and_std_after(&series.time, &series.values[probe], after);
+    values.insert(format!("{name}_rel_error"), (mean - expected).abs() / expected);
+    values.insert(format!("{name}_noise_rel"), std / scale);
+}
+
 /// An error naming the case file when one of `probes` is not a probe of the run.
 pub(crate) fn probes_exist<'a>(
     mut probes: impl Iterator<Item = &'a usize>,

@@ -170,23 +170,32 @@ impl Scene {
     }
 
     /// A copy whose pressure method is `method`, for running one scene under both. Switching to
-    /// PPE uses the scene's `ppe` parameters (default `PpeParams::default()`), keeps artificial viscosity with the WC sound speed as
-    /// its signal speed (the same numerical dissipation under both methods) and, unless the
-    /// scene sets `max_dt`, caps Δt at `flow_cfl · l0 / |u|max` with the flow speed the WC
-    /// parameters expected; switching to WC needs the scene's own weakly compressible
-    /// parameters, so a PPE scene cannot be switched.
+    /// PPE uses the scene's `ppe` parameters (default `PpeParams::default()`), leaves out the
+    /// scene's artificial viscosity and, unless the scene sets `max_dt`, caps Δt at
+    /// `flow_cfl · l0 / |u|max` with the flow speed the WC parameters expected; switching to WC
+    /// needs the scene's own weakly compressible parameters, so a PPE scene cannot be switched.
+    ///
+    /// Artificial viscosity is left out because it is a weakly compressible stabiliser (its
+    /// scale is the sound speed) that the PPE does not need, and it cost the PPE's dynamic cases
+    /// accuracy. Quick validation, PPE, with it (at the WC run's signal speed) → without:
+    /// Lobovsky surge arrival at sensor 1 3.1 % → 1.9 % late, sensor-2 mean pressure after
+    /// arrival 22 % → 15 % low; dam-break front speed 0.83 % → 0.10 %; submerged loose collapse
+    /// front 11.7 % → 6.8 %, dense runout 50 % → 36 % short; hydrostatic bottom pressure's
+    /// observed order 0.74 → 1.42. What it did buy is quiet in still water: the hydrostatic
+    /// bottom pressure's noise is 0.56 % of ρgH without it (0.10 % with it), the two-layer tank's
+    /// probes 0.1–0.2 %. A PPE scene (`pressure: Implicit(..)`) that asks for artificial
+    /// viscosity keeps it.
     pub fn with_pressure_method(&self, method: Method) -> Result<Scene, Invalid> {
         match (method, &self.pressure) {
             (Method::Wc, PressureScheme::WeaklyCompressible(_)) | (Method::Ppe, PressureScheme::Implicit(_)) => {
                 Ok(self.clone())
             }
             (Method::Ppe, PressureScheme::WeaklyCompressible(wc)) => {
-                // Artificial viscosity keeps the WC run's signal speed, so that both methods
-                // carry the same numerical dissipation and differ only in their pressure.
+                // Artificial viscosity is the WC pressure's stabiliser (its scale is the sound
+                // speed the PPE has not got): the PPE runs without it. See the doc above for
+                // what it did to the PPE's cases.
                 let mut physics = self.physics.clone();
-                if let crate::ArtificialViscosity::Monaghan1992(av) = &mut physics.artificial_viscosity {
-                    av.signal_speed = av.signal_speed.or(Some(wc.sound_speed.value()));
-                }
+                physics.artificial_viscosity = crate::ArtificialViscosity::Off;
                 // Without a sound speed, nothing limits Δt while the fluid is still at rest but
                 // the body force; cap it by the CFL number on the flow speed the WC scene
                 // expected (c0 = 10 |u|max).

@@ -102,23 +102,24 @@ fn a_missing_file_is_an_error_not_a_panic() {
 }
 
 #[test]
-fn switching_to_ppe_picks_its_gradient_and_keeps_artificial_viscosity() {
+fn switching_to_ppe_picks_its_gradient_and_leaves_out_artificial_viscosity() {
     use silt_coupling::PressureGradient;
     let scene = load(&root().join("cases/dam_break.ron")).unwrap();
     assert_eq!(scene.effective_pressure_gradient(), PressureGradient::Conservative);
+    assert!(scene.physics.artificial_viscosity.settings().is_some(), "the WC scene has it");
     let ppe = scene.with_pressure_method(Method::Ppe).unwrap();
     assert_eq!(ppe.method(), Method::Ppe);
     // The default PPE system is the one consistent with the conservative gradient.
     assert_eq!(ppe.effective_pressure_gradient(), PressureGradient::Conservative);
-    // The same numerical dissipation as the WC run: its c0 (10 × 6.3 m/s) as the signal speed.
-    let av = ppe.physics.artificial_viscosity.settings().unwrap();
-    assert!((av.signal_speed.unwrap() - 63.0).abs() < 1e-9, "{:?}", av.signal_speed);
-    assert_eq!(av.coefficient, 0.05);
-    let mut without_speed = ppe.clone();
-    if let silt_scene::ArtificialViscosity::Monaghan1992(s) = &mut without_speed.physics.artificial_viscosity {
+    // Artificial viscosity is the WC pressure's stabiliser: the PPE run goes without it.
+    assert_eq!(ppe.physics.artificial_viscosity, silt_scene::ArtificialViscosity::Off);
+    // A PPE scene that asks for it needs a signal speed (it has no sound speed of its own).
+    let mut with_viscosity = ppe.clone();
+    with_viscosity.physics.artificial_viscosity = scene.physics.artificial_viscosity;
+    if let silt_scene::ArtificialViscosity::Monaghan1992(s) = &mut with_viscosity.physics.artificial_viscosity {
         s.signal_speed = None;
     }
-    let e = without_speed.validate().unwrap_err();
+    let e = with_viscosity.validate().unwrap_err();
     assert_eq!(e.field, "physics.artificial_viscosity.signal_speed", "{}", e.message);
     // Δt capped by the flow CFL number on the expected flow speed, 6.3 m/s: 0.3 × 0.02 / 6.3.
     let max_dt = ppe.time_step.max_dt.unwrap();

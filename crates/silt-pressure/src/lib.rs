@@ -153,6 +153,18 @@ pub trait PressureSolver: Send {
     /// How the rest of the step treats this method (see [`Policy`]).
     fn policy(&self) -> Policy;
 
+    /// Writes the conservative pressure gradient `(d/s0) Σ_j (p_i + p_j)(−w'(r_ij)/r_ij) x_ij`
+    /// of `pressure`, over the neighbours that carry pressure (not the dummy layers), for the
+    /// rows in `fluid` (zero elsewhere), at the positions of the last [`solve`](Self::solve),
+    /// from pair geometry the solve kept, and returns true. Without artificial viscosity or a
+    /// compression weight this is the correction's gradient, so the step need not pass over
+    /// the neighbour list again. Only valid until the positions change; false (and `out` as it
+    /// was) when the method keeps no such geometry, the default.
+    fn gradient_at_solve(&self, fluid: &[bool], pressure: &[Real], out: &mut [Vec2]) -> bool {
+        let _ = (fluid, pressure, out);
+        false
+    }
+
     /// Approximate heap bytes the solver keeps between steps (its caches and scratch).
     fn heap_bytes(&self) -> usize {
         0

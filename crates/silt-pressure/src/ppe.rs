@@ -500,6 +500,10 @@ struct MatrixFree {
     in_set: Vec<bool>,
     /// √diag on the active rows (0 elsewhere): MPRGP's scaling.
     scale: Vec<Real>,
+    /// Rows the pairs were cached for by the last solve (0: none, or the solve failed).
+    prepared_rows: usize,
+    /// κ = d/s0 of the cached pairs: the conservative gradient is κ Σ_j g_ij (p_i + p_j).
+    kappa: Real,
 }
 
 impl MatrixFree {
@@ -524,6 +528,8 @@ impl MatrixFree {
         let r_e = s.weight.influence_radius();
         let w_inv = |k: usize| if input.kind[k] == Kind::Fluid { 1.0 / input.rest_density[k] } else { 0.0 };
         let near = 1.5 * s.reference.particle_spacing;
+        self.prepared_rows = n;
+        self.kappa = DIM_REAL / s.reference.s0;
         self.blocks[..n_blocks].par_iter_mut().zip(self.diag.par_chunks_mut(ROWS_PER_BLOCK)).enumerate().for_each(
             |(b, (block, diag))| {
                 block.start.clear();
@@ -595,6 +601,27 @@ impl MatrixFree {
             }
             *out = f / input.rest_density[i];
         });
+    }
+
+    /// The conservative gradient `κ Σ_j g_ij (p_i + p_j)` over row `i`'s movable pairs for the
+    /// fluid rows (zero elsewhere), from the cache; false if it holds no rows of this length.
+    fn conservative_gradient(&self, fluid: &[bool], pressure: &[Real], out: &mut [Vec2]) -> bool {
+        if self.prepared_rows == 0 || self.prepared_rows != out.len() || pressure.len() != out.len() {
+            return false;
+        }
+        out.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(i, gradient)| {
+            *gradient = Vec2::zeros();
+            if !fluid[i] {
+                return;
+            }
+            let p_i = pressure[i];
+            let mut sum = Vec2::zeros();
+            for pair in self.row(i).0 {
+                sum += pair.g() * (p_i + pressure[pair.j as usize]);
+            }
+            *gradient = sum * self.kappa;
+        });
+        true
     }
 
     /// Row `k` of `D` applied to a displacement field: the change of `n_k`. Dummies count here:
@@ -1091,10 +1118,12 @@ impl PressureSolver for SemiImplicit {
         pressure: &mut [Real],
         spread: Option<&mut dyn Spread>,
     ) -> Result<PressureReport, PressureError> {
+        self.matrix_free.prepared_rows = 0;
         if let System::Consistent { density_tolerance, max_iterations, iteration } = self.params.system {
             let (iterations, error) =
                 self.solve_consistent(input, pressure, density_tolerance, max_iterations, iteration, spread);
             if !error.is_finite() || pressure.iter().any(|p| !p.is_finite()) {
+                self.matrix_free.prepared_rows = 0;
                 return Err(PressureError::NotConverged(format!("consistent system: density error {error:.3e}")));
             }
             // No Dirichlet set here: the free surface is where the clamp left fluid at p = 0.
@@ -1170,6 +1199,16 @@ impl PressureSolver for SemiImplicit {
 
     fn policy(&self) -> Policy {
         self.params.policy()
+    }
+
+    /// The consistent system's pair cache holds `g_ij = −w'(r)/r x_ij` at the solve's positions
+    /// over the neighbours that carry pressure (fluid and wall; dummies apart), in single
+    /// precision: the gradient is then one streaming pass over it instead of a pass over the
+    /// neighbour list (about an eighth of the step at 23k particles). The λ-Laplacian system
+    /// keeps none.
+    fn gradient_at_solve(&self, fluid: &[bool], pressure: &[Real], out: &mut [Vec2]) -> bool {
+        matches!(self.params.system, System::Consistent { .. })
+            && self.matrix_free.conservative_gradient(fluid, pressure, out)
     }
 
     /// The consistent system takes the applied gradient in its source; the λ-Laplacian one is

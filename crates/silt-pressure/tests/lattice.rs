@@ -478,3 +478,46 @@ fn the_incremental_solve_finds_the_pressure_of_the_plain_one_when_its_gradient_i
     assert!(peak > 0.5 * rho * g * ny as Real * L0, "the plain solve holds the block: peak {peak} Pa");
     assert!(off < 1e-6, "the incremental pressure is {off} of the peak from the plain one");
 }
+
+#[test]
+fn the_gradient_from_the_solve_is_the_conservative_gradient_of_the_neighbour_list() {
+    // A compressed block on its wall: the pressure the solve gives, then its gradient from the
+    // solve's pair cache against `gradient_conservative_rows` over the neighbour list (no
+    // artificial viscosity, no compression weight), on every fluid row.
+    let (nx, ny) = (16, 12);
+    let (s, n) = compressed_block(nx, ny, 1.0);
+    let velocity = vec![Vec2::zeros(); n.len()];
+    let density = vec![1000.0; n.len()];
+    let input = input(&s, &n, &velocity, &density, 1e-3);
+    let params = PpeParams {
+        system: System::Consistent {
+            density_tolerance: 1e-6,
+            max_iterations: 100_000,
+            iteration: ConsistentIteration::Jacobi,
+        },
+        ..PpeParams::default()
+    };
+    let mut solver = SemiImplicit::new(params);
+    let mut p = vec![0.0; n.len()];
+    solver.solve(&input, &mut p, None).unwrap();
+    let fluid: Vec<bool> = s.kind.iter().map(|&k| k == Kind::Fluid).collect();
+    let source: Vec<bool> = s.kind.iter().map(|&k| k != Kind::Dummy).collect();
+    let mut cached = vec![vec2(7.0, 7.0); n.len()];
+    assert!(solver.gradient_at_solve(&fluid, &p, &mut cached));
+    let mut listed = vec![Vec2::zeros(); n.len()];
+    silt_operators::gradient_conservative_rows(&stencil(&s), &p, &source, None, Some(&fluid), None, &mut listed);
+    let scale = listed.iter().map(|g| g.norm()).fold(0.0, Real::max);
+    assert!(scale > 1e4, "a compressed block has a pressure gradient: {scale} Pa/m");
+    for (i, (a, b)) in cached.iter().zip(&listed).enumerate() {
+        if fluid[i] {
+            // The cache holds the pair geometry in single precision.
+            assert!((a - b).norm() <= 1e-6 * scale, "row {i}: cached {a:?}, listed {b:?}");
+        } else {
+            assert_eq!(*a, Vec2::zeros(), "row {i} is not fluid");
+        }
+    }
+    // The λ-Laplacian system keeps no pair geometry: the caller computes it.
+    let mut laplacian = SemiImplicit::new(PpeParams { system: System::Laplacian, ..PpeParams::default() });
+    laplacian.solve(&input, &mut p, None).unwrap();
+    assert!(!laplacian.gradient_at_solve(&fluid, &p, &mut cached));
+}

@@ -700,7 +700,14 @@ impl Simulation {
     pub(super) fn correct(&mut self, dt: Real) {
         let alpha = self.params.splitting.correction_share();
         let mut force = std::mem::take(&mut self.scratch.force);
-        self.pressure_gradient(&mut force);
+        // The solve's own pair geometry at x*, where its gradient is the plain conservative one.
+        let from_solve = self.params.pressure_gradient == PressureGradient::Conservative
+            && self.modules.artificial_viscosity.is_none()
+            && self.compression().is_none()
+            && self.pressure.gradient_at_solve(&self.scratch.fluid, &self.particles.pressure, &mut force);
+        if !from_solve {
+            self.pressure_gradient(&mut force);
+        }
         if self.params.splitting == PressureSplitting::Incremental {
             let applied = &self.scratch.gradient;
             debug_assert_eq!(applied.len(), force.len(), "no particle comes or goes between predictor and correction");

@@ -506,14 +506,49 @@ struct MatrixFree {
     kappa: Real,
 }
 
+impl PairBlock {
+    /// Row `k` of the block's (movable, dummy) pairs.
+    #[inline(always)]
+    fn row(&self, k: usize) -> (&[Pair], &[Pair]) {
+        let (start, movable, end) = (self.start[k] as usize, self.movable[k] as usize, self.start[k + 1] as usize);
+        (&self.pairs[start..movable], &self.pairs[movable..end])
+    }
+}
+
+/// `D` applied to a displacement field at a row with these pairs and displacement `d_k`: the
+/// change of `n_k`. Dummies count here: their (zero) displacement still changes `n_k`.
+#[inline(always)]
+fn pair_divergence(movable: &[Pair], dummies: &[Pair], d_k: Vec2, displacement: &[Vec2]) -> Real {
+    let mut product = 0.0;
+    for pair in movable {
+        product += pair.g().dot(&(d_k - displacement[pair.j as usize]));
+    }
+    for pair in dummies {
+        product += pair.g().dot(&d_k);
+    }
+    product
+}
+
 impl MatrixFree {
     /// Row `i`'s (movable, dummy) pairs.
     #[inline]
     fn row(&self, i: usize) -> (&[Pair], &[Pair]) {
-        let block = &self.blocks[i / ROWS_PER_BLOCK];
-        let k = i % ROWS_PER_BLOCK;
-        let (start, movable, end) = (block.start[k] as usize, block.movable[k] as usize, block.start[k + 1] as usize);
-        (&block.pairs[start..movable], &block.pairs[movable..end])
+        self.blocks[i / ROWS_PER_BLOCK].row(i % ROWS_PER_BLOCK)
+    }
+
+    /// `f(i, movable, dummies, out_i)` for every row of `out`, block by block (a block's rows
+    /// in one task, each block's pairs looked up once).
+    #[inline(always)]
+    fn each_row<T: Send>(&self, out: &mut [T], f: impl Fn(usize, &[Pair], &[Pair], &mut T) + Sync) {
+        let n_blocks = out.len().div_ceil(ROWS_PER_BLOCK);
+        out.par_chunks_mut(ROWS_PER_BLOCK).zip(self.blocks[..n_blocks].par_iter()).enumerate().for_each(
+            |(b, (chunk, block))| {
+                for (k, o) in chunk.iter_mut().enumerate() {
+                    let (movable, dummies) = block.row(k);
+                    f(b * ROWS_PER_BLOCK + k, movable, dummies, o);
+                }
+            },
+        );
     }
 
     /// Caches the pairs inside r_e and the Jacobi diagonal `W_i |Σ_j g_ij|² + Σ_j W_j |g_ij|²`
@@ -590,14 +625,15 @@ impl MatrixFree {
     /// The displacement `W Dᵀ v` of every fluid particle (zero for the others).
     fn displace(&self, input: &PressureInput<'_>, v: &[Real], displacement: &mut Vec<Vec2>) {
         displacement.resize(input.kind.len(), Vec2::zeros());
-        displacement.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(i, out)| {
+        self.each_row(displacement, |i, movable, _, out| {
             *out = Vec2::zeros();
             if input.kind[i] != Kind::Fluid {
                 return;
             }
+            let v_i = v[i];
             let mut f = Vec2::zeros();
-            for pair in self.row(i).0 {
-                f += pair.g() * (v[i] + v[pair.j as usize]);
+            for pair in movable {
+                f += pair.g() * (v_i + v[pair.j as usize]);
             }
             *out = f / input.rest_density[i];
         });
@@ -609,14 +645,14 @@ impl MatrixFree {
         if self.prepared_rows == 0 || self.prepared_rows != out.len() || pressure.len() != out.len() {
             return false;
         }
-        out.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(i, gradient)| {
+        self.each_row(out, |i, movable, _, gradient| {
             *gradient = Vec2::zeros();
             if !fluid[i] {
                 return;
             }
             let p_i = pressure[i];
             let mut sum = Vec2::zeros();
-            for pair in self.row(i).0 {
+            for pair in movable {
                 sum += pair.g() * (p_i + pressure[pair.j as usize]);
             }
             *gradient = sum * self.kappa;
@@ -629,15 +665,7 @@ impl MatrixFree {
     #[inline]
     fn divergence_at(&self, k: usize, displacement: &[Vec2]) -> Real {
         let (movable, dummies) = self.row(k);
-        let d_k = displacement[k];
-        let mut product = 0.0;
-        for pair in movable {
-            product += pair.g().dot(&(d_k - displacement[pair.j as usize]));
-        }
-        for pair in dummies {
-            product += pair.g().dot(&d_k);
-        }
-        product
+        pair_divergence(movable, dummies, displacement[k], displacement)
     }
 
     /// Row `k` of `D` applied to a velocity field: the rate `ṅ_k` [1/s] at which the motion
@@ -653,8 +681,8 @@ impl MatrixFree {
     fn product(&mut self, input: &PressureInput<'_>, v: &[Real], rows: &[bool], out: &mut [Real]) {
         let mut displacement = std::mem::take(&mut self.displacement);
         self.displace(input, v, &mut displacement);
-        out.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(k, o)| {
-            *o = if rows[k] { self.divergence_at(k, &displacement) } else { 0.0 };
+        self.each_row(out, |k, movable, dummies, o| {
+            *o = if rows[k] { pair_divergence(movable, dummies, displacement[k], &displacement) } else { 0.0 };
         });
         self.displacement = displacement;
     }
@@ -673,19 +701,27 @@ impl MatrixFree {
         self.displace(input, pressure, &mut displacement);
         let mut row_error = std::mem::take(&mut self.row_error);
         row_error.resize(input.kind.len(), 0.0);
-        pressure.par_iter_mut().zip(row_error.par_iter_mut()).enumerate().with_min_len(ROWS_PER_BLOCK).for_each(
-            |(k, (p, error))| {
-                *error = 0.0;
-                if !self.active[k] {
-                    return;
+        let n_blocks = pressure.len().div_ceil(ROWS_PER_BLOCK);
+        pressure
+            .par_chunks_mut(ROWS_PER_BLOCK)
+            .zip(row_error.par_chunks_mut(ROWS_PER_BLOCK))
+            .zip(self.blocks[..n_blocks].par_iter())
+            .enumerate()
+            .for_each(|(b, ((p_block, error_block), block))| {
+                for (r, (p, error)) in p_block.iter_mut().zip(error_block.iter_mut()).enumerate() {
+                    let k = b * ROWS_PER_BLOCK + r;
+                    *error = 0.0;
+                    if !self.active[k] {
+                        continue;
+                    }
+                    let (movable, dummies) = block.row(r);
+                    let residual = self.rhs[k] - pair_divergence(movable, dummies, displacement[k], &displacement);
+                    if *p > 0.0 || residual > 0.0 {
+                        *error = residual.abs();
+                    }
+                    *p = (*p + relaxation * residual / self.diag[k]).max(0.0);
                 }
-                let residual = self.rhs[k] - self.divergence_at(k, &displacement);
-                if *p > 0.0 || residual > 0.0 {
-                    *error = residual.abs();
-                }
-                *p = (*p + relaxation * residual / self.diag[k]).max(0.0);
-            },
-        );
+            });
         let [total] = rows.sums(&mut self.partial, |k| [row_error[k]]);
         self.displacement = displacement;
         self.row_error = row_error;

@@ -1240,7 +1240,7 @@ impl PressureSolver for SemiImplicit {
     /// The consistent system's pair cache holds `g_ij = −w'(r)/r x_ij` at the solve's positions
     /// over the neighbours that carry pressure (fluid and wall; dummies apart), in single
     /// precision: the gradient is then one streaming pass over it instead of a pass over the
-    /// neighbour list (about an eighth of the step at 23k particles). The λ-Laplacian system
+    /// neighbour list (measured: 5 % off the dam-break step at 23k particles). The λ-Laplacian system
     /// keeps none.
     fn gradient_at_solve(&self, fluid: &[bool], pressure: &[Real], out: &mut [Vec2]) -> bool {
         matches!(self.params.system, System::Consistent { .. })

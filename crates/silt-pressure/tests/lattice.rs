@@ -229,14 +229,18 @@ fn compressed_block(nx: usize, ny: usize, neutral: Real) -> (Setup, Vec<Real>) {
     (s, n)
 }
 
-/// The consistent system solved from p = 0 by `iteration` to `tolerance`, which it must meet.
-fn solve_consistent(input: &PressureInput<'_>, iteration: ConsistentIteration, tolerance: Real) -> (Vec<Real>, usize) {
-    let params = PpeParams {
+/// A solver of the consistent system by `iteration` to `tolerance` (a generous iteration limit).
+fn consistent_solver(iteration: ConsistentIteration, tolerance: Real) -> SemiImplicit {
+    SemiImplicit::new(PpeParams {
         system: System::Consistent { density_tolerance: tolerance, max_iterations: 200_000, iteration },
         ..PpeParams::default()
-    };
+    })
+}
+
+/// The consistent system solved from p = 0 by `iteration` to `tolerance`, which it must meet.
+fn solve_consistent(input: &PressureInput<'_>, iteration: ConsistentIteration, tolerance: Real) -> (Vec<Real>, usize) {
     let mut p = vec![0.0; input.kind.len()];
-    let report = SemiImplicit::new(params).solve(input, &mut p, None).unwrap();
+    let report = consistent_solver(iteration, tolerance).solve(input, &mut p, None).unwrap();
     assert!(report.relative_residual < tolerance, "{iteration:?}: {report:?}");
     (p, report.iterations)
 }
@@ -489,15 +493,7 @@ fn the_gradient_from_the_solve_is_the_conservative_gradient_of_the_neighbour_lis
     let velocity = vec![Vec2::zeros(); n.len()];
     let density = vec![1000.0; n.len()];
     let input = input(&s, &n, &velocity, &density, 1e-3);
-    let params = PpeParams {
-        system: System::Consistent {
-            density_tolerance: 1e-6,
-            max_iterations: 100_000,
-            iteration: ConsistentIteration::Jacobi,
-        },
-        ..PpeParams::default()
-    };
-    let mut solver = SemiImplicit::new(params);
+    let mut solver = consistent_solver(ConsistentIteration::Jacobi, 1e-6);
     let mut p = vec![0.0; n.len()];
     solver.solve(&input, &mut p, None).unwrap();
     let fluid: Vec<bool> = s.kind.iter().map(|&k| k == Kind::Fluid).collect();
@@ -510,8 +506,9 @@ fn the_gradient_from_the_solve_is_the_conservative_gradient_of_the_neighbour_lis
     assert!(scale > 1e4, "a compressed block has a pressure gradient: {scale} Pa/m");
     for (i, (a, b)) in cached.iter().zip(&listed).enumerate() {
         if fluid[i] {
-            // The cache holds the pair geometry in single precision.
-            assert!((a - b).norm() <= 1e-6 * scale, "row {i}: cached {a:?}, listed {b:?}");
+            // The cache holds the pair geometry in single precision (measured: at most 2.8e-8
+            // of the largest).
+            assert!((a - b).norm() <= 2e-7 * scale, "row {i}: cached {a:?}, listed {b:?}");
         } else {
             assert_eq!(*a, Vec2::zeros(), "row {i} is not fluid");
         }

@@ -179,11 +179,12 @@ impl Scene {
     /// scale is the sound speed) that the PPE does not need, and it cost the PPE's dynamic cases
     /// accuracy. Quick validation, PPE, with it (at the WC run's signal speed) → without:
     /// Lobovsky surge arrival at sensor 1 3.1 % → 1.9 % late, sensor-2 mean pressure after
-    /// arrival 22 % → 15 % low; dam-break front speed 0.83 % → 0.10 %; submerged loose collapse
-    /// front 11.7 % → 6.8 %, dense runout 50 % → 36 % short; hydrostatic bottom pressure's
-    /// observed order 0.74 → 1.42. What it did buy is quiet in still water: the hydrostatic
-    /// bottom pressure's noise is 0.56 % of ρgH without it (0.10 % with it), the two-layer tank's
-    /// probes 0.1–0.2 %. A PPE scene (`pressure: Implicit(..)`) that asks for artificial
+    /// arrival 22 % → 15 % low; dam-break front speed 0.83 % → 0.10 %; hydrostatic bottom
+    /// pressure's observed order 0.74 → 1.42. (The submerged collapses moved too, but by no more
+    /// than a round-off change moves them.) What it did buy is quiet in still water: the
+    /// hydrostatic bottom pressure's noise is 0.56 % of ρgH without it (0.10 % with it), the
+    /// two-layer tank's probes 0.1–0.2 %; that noise is what the pressure iteration leaves
+    /// unconverged (0.37 % at a density tolerance of 1e-5). A PPE scene (`pressure: Implicit(..)`) that asks for artificial
     /// viscosity keeps it.
     pub fn with_pressure_method(&self, method: Method) -> Result<Scene, Invalid> {
         match (method, &self.pressure) {

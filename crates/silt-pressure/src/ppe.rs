@@ -62,9 +62,8 @@ pub enum System {
 /// How the consistent system is solved with p ≥ 0.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum ConsistentIteration {
-    /// Relaxed Jacobi (ω = 0.5) with p ≥ 0 enforced in every sweep (IISPH's scheme). The
-    /// default.
-    #[default]
+    /// Relaxed Jacobi (ω = 0.5) with p ≥ 0 enforced in every sweep (IISPH's scheme); the
+    /// default until the Chebyshev iteration.
     Jacobi,
     /// Conjugate gradient with a Jacobi preconditioner on the rows that carry pressure (the
     /// active set: p > 0 or still compressed, from the warm start); negative pressures are then
@@ -106,13 +105,32 @@ pub enum ConsistentIteration {
     /// constraints with the rate of convergence and finite termination. Computational
     /// Optimization and Applications 30, 23–43. doi:10.1007/s10589-005-4557-7
     Proportioning,
+    /// Chebyshev iteration (Jacobi-preconditioned) with p ≥ 0 enforced in every step: the cost
+    /// of a Jacobi sweep per step (one product with the matrix, no inner products), but its
+    /// polynomial damps the whole spectrum of `diag⁻¹ A` from 1/100 of its top (4, the bound
+    /// the ω = 0.5 sweeps rely on) up, where a relaxed sweep damps only the top. The default, at
+    /// a density tolerance of 1.5e-5.
+    ///
+    /// Measured against the former default, Jacobi at 1e-4: hydrostatic tank (l0 0.025 m, 2 s)
+    /// bottom-pressure noise 0.39 % of ρgH against 0.55 %, at 68 products per step against 130
+    /// sweeps; dam break (l0 0.02 m to 1 s) 20.6 products per step against 22.0 sweeps. Quick
+    /// validation: two-layer observed order 1.33 against 0.54, Lobovsky sensor-2 mean after
+    /// arrival 8.8 % off against 20 %. It does not pump with the density-invariance source
+    /// where the conjugate gradient and MPRGP do at the same tolerance (what differs: it is a
+    /// fixed polynomial in the matrix, like the sweeps, with no step lengths from inner products
+    /// that the clamped rows can upset); at 1e-4 it does begin to (hydrostatic noise 1.25 %),
+    /// hence the tighter tolerance. 2e-5 costs what Jacobi did on the dam break but moved the
+    /// two-layer water probe to 2.5 % off (its tolerance 2 %; that probe's mean over a second
+    /// moves by 2–3 % from one second to the next of the same run, under either iteration).
+    #[default]
+    Chebyshev,
 }
 
 impl Default for System {
-    /// `Consistent` with a density tolerance of 1e-4 and at most 200 sweeps: the form that is
-    /// stable on the shipped cases.
+    /// `Consistent` with a density tolerance of 1.5e-5 and at most 200 products, by the Chebyshev
+    /// iteration: the form that is stable on the shipped cases.
     fn default() -> Self {
-        System::Consistent { density_tolerance: 1e-4, max_iterations: 200, iteration: ConsistentIteration::Jacobi }
+        System::Consistent { density_tolerance: 1.5e-5, max_iterations: 200, iteration: ConsistentIteration::Chebyshev }
     }
 }
 
@@ -141,7 +159,7 @@ pub enum Source {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PpeParams {
-    /// Pressure equation (default `Consistent(density_tolerance: 1e-4, max_iterations: 200)`).
+    /// Pressure equation (default `Consistent(density_tolerance: 1.5e-5, max_iterations: 200, iteration: Chebyshev)`).
     #[serde(default)]
     pub system: System,
     /// Linear solver of the `Laplacian` system (default `Cholesky`).
@@ -686,15 +704,86 @@ impl MatrixFree {
         });
         self.displacement = displacement;
     }
+}
 
-    /// One relaxed Jacobi sweep with p ≥ 0: `D W Dᵀ p` from the cached pairs, then the update of
-    /// every active row. Returns the summed |residual| where the fluid is compressed (p > 0 or
-    /// still compressed; expanded regions at p = 0 are free surface).
-    fn sweep(
+/// Upper end of the spectrum of `diag⁻¹ A` the Chebyshev iteration is built for: 2/ω of the
+/// relaxed Jacobi sweeps (ω = 0.5), which diverge above it, so it is the bound the Jacobi
+/// iteration already relied on. Measured (power iteration, Rayleigh quotient): up to 3.49 on the
+/// dam break at l0 0.02 m (Koshizuka kernel), 2.68 on the hydrostatic tank (Wendland).
+const CHEBYSHEV_MAX_EIGENVALUE: Real = 4.0;
+/// The Chebyshev polynomial damps the spectrum from `max / ratio` up; modes below still fall,
+/// more slowly (they are what the warm start and the next steps carry). 100 against 30 and 300:
+/// dam break l0 0.02 m to 0.6 s at a tolerance of 1e-5, 27 products per step against 50 and 34;
+/// the hydrostatic tank (l0 0.025 m), 79 against 121 and 37, its bottom-pressure noise 0.30 %
+/// of ρgH against 0.35 and 0.36 %.
+const CHEBYSHEV_EIGENVALUE_RATIO: Real = 100.0;
+
+impl MatrixFree {
+    /// The consistent system by projected Chebyshev iteration (see
+    /// [`ConsistentIteration::Chebyshev`]) or, with `chebyshev` false, by relaxed Jacobi sweeps,
+    /// once set up; `to_error` turns a summed residual into a mean density error. Returns
+    /// (products with the matrix, mean density error).
+    ///
+    /// The three-term recurrence of the Chebyshev iteration for the spectrum [a, b] of
+    /// `M⁻¹A` (M the diagonal; Saad, Iterative Methods for Sparse Linear Systems, 2nd ed.,
+    /// Algorithm 12.1): with θ = (b + a)/2, δ = (b − a)/2, σ = θ/δ, the first step is
+    /// `d = M⁻¹r / θ` and then `d ← ρ_k ρ_{k−1} d + (2ρ_k/δ) M⁻¹r`, ρ_k = 1/(2σ − ρ_{k−1}),
+    /// ρ_0 = 1/σ; each step `p ← max(p + d, 0)` and d is the step actually taken.
+    #[allow(clippy::too_many_arguments)]
+    fn projected_iteration(
         &mut self,
         input: &PressureInput<'_>,
         pressure: &mut [Real],
-        relaxation: Real,
+        density_tolerance: Real,
+        max_iterations: usize,
+        to_error: Real,
+        rows: &mut Rows<'_, '_>,
+        chebyshev: bool,
+    ) -> (usize, Real) {
+        // Jacobi: ω = 0.5 as in IISPH; 0.6 already diverges on the dam break.
+        const RELAXATION: Real = 0.5;
+        let b = CHEBYSHEV_MAX_EIGENVALUE;
+        let a = b / CHEBYSHEV_EIGENVALUE_RATIO;
+        let (theta, delta) = (0.5 * (b + a), 0.5 * (b - a));
+        let sigma = theta / delta;
+        let mut direction = std::mem::take(&mut self.cg[2]);
+        direction.clear();
+        direction.resize(pressure.len(), 0.0);
+        let mut rho = 1.0 / sigma;
+        let (mut keep, mut take) = (0.0, if chebyshev { 1.0 / theta } else { RELAXATION });
+        let mut products = 0;
+        let mut error = Real::INFINITY;
+        while products < max_iterations {
+            rows.refresh(pressure);
+            let sum = self.projected_step(input, pressure, &mut direction, keep, take, rows);
+            products += 1;
+            error = sum * to_error;
+            if error < density_tolerance {
+                break;
+            }
+            if !chebyshev {
+                continue;
+            }
+            let rho_next = 1.0 / (2.0 * sigma - rho);
+            keep = rho_next * rho;
+            take = 2.0 * rho_next / delta;
+            rho = rho_next;
+        }
+        self.cg[2] = direction;
+        (products, error)
+    }
+
+    /// One projected step, `d ← keep d + take M⁻¹ r` and `p ← max(p + d, 0)` with d then the step
+    /// taken (keep 0 and take ω: a relaxed Jacobi sweep), from `D W Dᵀ p` by the cached pairs.
+    /// Returns the summed |residual| where the fluid is compressed (p > 0 or still compressed;
+    /// expanded regions at p = 0 are free surface).
+    fn projected_step(
+        &mut self,
+        input: &PressureInput<'_>,
+        pressure: &mut [Real],
+        direction: &mut [Real],
+        keep: Real,
+        take: Real,
         rows: &mut Rows<'_, '_>,
     ) -> Real {
         let mut displacement = std::mem::take(&mut self.displacement);
@@ -705,13 +794,16 @@ impl MatrixFree {
         pressure
             .par_chunks_mut(ROWS_PER_BLOCK)
             .zip(row_error.par_chunks_mut(ROWS_PER_BLOCK))
+            .zip(direction.par_chunks_mut(ROWS_PER_BLOCK))
             .zip(self.blocks[..n_blocks].par_iter())
             .enumerate()
-            .for_each(|(b, ((p_block, error_block), block))| {
-                for (r, (p, error)) in p_block.iter_mut().zip(error_block.iter_mut()).enumerate() {
+            .for_each(|(b, (((p_block, error_block), d_block), block))| {
+                let rows = p_block.iter_mut().zip(error_block.iter_mut()).zip(d_block.iter_mut());
+                for (r, ((p, error), d)) in rows.enumerate() {
                     let k = b * ROWS_PER_BLOCK + r;
                     *error = 0.0;
                     if !self.active[k] {
+                        *d = 0.0;
                         continue;
                     }
                     let (movable, dummies) = block.row(r);
@@ -719,7 +811,9 @@ impl MatrixFree {
                     if *p > 0.0 || residual > 0.0 {
                         *error = residual.abs();
                     }
-                    *p = (*p + relaxation * residual / self.diag[k]).max(0.0);
+                    let next = (*p + (keep * *d + take * residual / self.diag[k])).max(0.0);
+                    *d = next - *p;
+                    *p = next;
                 }
             });
         let [total] = rows.sums(&mut self.partial, |k| [row_error[k]]);
@@ -806,8 +900,6 @@ impl SemiImplicit {
         iteration: ConsistentIteration,
         spread: Option<&mut dyn Spread>,
     ) -> (usize, Real) {
-        // ω = 0.5 as in IISPH; 0.7 already diverges on the dam break.
-        const RELAXATION: Real = 0.5;
         let mut rows = Rows::new(input.order, spread);
         let (to_density, n_active) = self.set_up_consistent(input, pressure, &mut rows);
         let to_error = to_density / n_active;
@@ -819,20 +911,15 @@ impl SemiImplicit {
             ConsistentIteration::Proportioning => {
                 mf.proportioning(input, pressure, density_tolerance, max_iterations, to_error, &mut rows)
             }
-            ConsistentIteration::Jacobi => {
-                let mut sweeps = 0;
-                let mut error = Real::INFINITY;
-                while sweeps < max_iterations {
-                    rows.refresh(pressure);
-                    let sum = mf.sweep(input, pressure, RELAXATION, &mut rows);
-                    sweeps += 1;
-                    error = sum * to_error;
-                    if error < density_tolerance {
-                        break;
-                    }
-                }
-                (sweeps, error)
-            }
+            ConsistentIteration::Chebyshev | ConsistentIteration::Jacobi => mf.projected_iteration(
+                input,
+                pressure,
+                density_tolerance,
+                max_iterations,
+                to_error,
+                &mut rows,
+                iteration == ConsistentIteration::Chebyshev,
+            ),
         };
         rows.refresh(pressure);
         (products, error)

@@ -313,6 +313,38 @@ fn mprgp_finds_where_the_fluid_carries_no_pressure() {
     assert!(products < sweeps, "MPRGP {products} products, Jacobi {sweeps} sweeps");
 }
 
+#[test]
+fn chebyshev_reaches_the_sweeps_solution_in_fewer_products() {
+    // On a block compressed in proportion to depth (the bound inactive) and on one whose upper
+    // half is expanded (the bound shapes the solution), the projected Chebyshev iteration must
+    // reach the complementary solution that the Jacobi sweeps reach far past convergence, with
+    // fewer products with the matrix than Jacobi takes sweeps to the same tolerance.
+    for neutral in [1.0, 0.5] {
+        let (s, n) = compressed_block(24, 16, neutral);
+        let velocity = vec![Vec2::zeros(); n.len()];
+        let density = vec![1000.0; n.len()];
+        let input = input(&s, &n, &velocity, &density, 1e-3);
+        let (reference, _) = solve_consistent(&input, ConsistentIteration::Jacobi, 1e-10);
+        let (jacobi, sweeps) = solve_consistent(&input, ConsistentIteration::Jacobi, 1e-6);
+        let (p, products) = solve_consistent(&input, ConsistentIteration::Chebyshev, 1e-6);
+        let fluid: Vec<usize> = (0..n.len()).filter(|&k| s.kind[k] == Kind::Fluid).collect();
+        let max = fluid.iter().map(|&k| reference[k]).fold(0.0, Real::max);
+        let off = |v: &[Real]| fluid.iter().map(|&k| (v[k] - reference[k]).abs()).fold(0.0, Real::max) / max;
+        let (off, jacobi_off) = (off(&p), off(&jacobi));
+        eprintln!(
+            "neutral {neutral}: Chebyshev {products} products, {off:.2e} of the peak off; Jacobi {sweeps} sweeps, {jacobi_off:.2e}"
+        );
+        // Measured: compressed block 49 products against 290 sweeps, 0.61 % against 0.65 % of the
+        // peak off; half expanded 25 against 113, 0.48 % against 3.3 %.
+        assert!(p.iter().all(|&v| v >= 0.0));
+        assert!(
+            off < jacobi_off,
+            "neutral {neutral}: Chebyshev {off}, Jacobi {jacobi_off} of the peak off the reference"
+        );
+        assert!(products < sweeps, "neutral {neutral}: Chebyshev {products} products, Jacobi {sweeps} sweeps");
+    }
+}
+
 /// The consistent system with the mixed source (γ = 0.05), by conjugate gradient to `tolerance`.
 fn mixed_source_by_cg(tolerance: Real) -> PpeParams {
     PpeParams {

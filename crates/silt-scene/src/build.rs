@@ -182,9 +182,9 @@ impl Scene {
     /// arrival 22 % → 15 % low; dam-break front speed 0.83 % → 0.10 %; hydrostatic bottom
     /// pressure's observed order 0.74 → 1.42. (The submerged collapses moved too, but by no more
     /// than a round-off change moves them.) What it did buy is quiet in still water: the
-    /// hydrostatic bottom pressure's noise is 0.56 % of ρgH without it (0.10 % with it), the
-    /// two-layer tank's probes 0.1–0.2 %; that noise is what the pressure iteration leaves
-    /// unconverged (0.37 % at a density tolerance of 1e-5). A PPE scene (`pressure: Implicit(..)`) that asks for artificial
+    /// hydrostatic bottom pressure's noise was 0.56 % of ρgH without it (0.10 % with it) under
+    /// the Jacobi sweeps at 1e-4; that noise is what the pressure iteration leaves unconverged,
+    /// and the default Chebyshev iteration at 1.5e-5 brings it to 0.39 %. A PPE scene (`pressure: Implicit(..)`) that asks for artificial
     /// viscosity keeps it.
     pub fn with_pressure_method(&self, method: Method) -> Result<Scene, Invalid> {
         match (method, &self.pressure) {

@@ -1202,7 +1202,7 @@ fn check_ppe(p: &PpeParams, field: &str, splitting: silt_coupling::PressureSplit
         out.push(Invalid::new(
             format!("{field}.system"),
             format!(
-                "the consistent system needs 0 < density_tolerance < 1 and max_iterations ≥ 1 (got {density_tolerance} and {max_iterations}); 1e-4 and 200 are the defaults"
+                "the consistent system needs 0 < density_tolerance < 1 and max_iterations ≥ 1 (got {density_tolerance} and {max_iterations}); 1.5e-5 and 200 are the defaults"
             ),
         ));
     }

@@ -147,9 +147,9 @@ fn a_long_implicit_solve_split_over_ranks_is_bit_identical() {
     compare_scene("submarine_landslide.ron (viscous water)", &scene, 60, &[2], false);
 }
 
-/// The PPE dam break (the consistent system by relaxed Jacobi sweeps, the defaults): each sweep
+/// The PPE dam break (the consistent system by the Chebyshev iteration, the defaults): each step
 /// refreshes the pressure's halo and sums the density error over the processes' columns, so
-/// the sweep counts and every pressure are one process's, to the bit, on 2, 3 and 4 ranks, with
+/// the iteration counts and every pressure are one process's, to the bit, on 2, 3 and 4 ranks, with
 /// the front crossing slabs.
 #[test]
 fn the_ppe_dam_break_split_over_ranks_is_bit_identical() {

@@ -23,7 +23,13 @@ pub struct TimeStepLimits {
     /// (semi-implicit). Default 0.3, measured on the quick hydrostatic tank: 0.2 leaves the
     /// bottom pressure 0.3 % low but noisier than WC (std 0.35 % of ρgH), 0.3 gives −0.6 % and
     /// 0.13 %, 0.4 gives −1.0 % and 0.11 %. Per simulated second the dam break costs about the
-    /// same at 0.2 and 0.4 (half the steps, three to four times the Jacobi sweeps).
+    /// same at 0.2 and 0.4 (half the steps, three to four times the Jacobi sweeps). With the
+    /// Chebyshev iteration (quick validation, PPE, 0.3 → 0.4 → 0.5; the stability map's dam break
+    /// is stable at 0.5 and diverges at 1): the dam break at l0 0.02 m takes 1.35 and 1.65 times
+    /// fewer steps at 26.1 and 30.7 products per step (20.6), about 12 and 15 % less wall time,
+    /// but its front speed error goes 0.9 → 1.8 → 2.4 %, the inclined plane's observed order
+    /// 1.22 → −0.99 → −2.08 and the hydrostatic tank's 2.06 → 1.83 → 0.53: the time error is not
+    /// small there yet, so 0.3 stays.
     #[serde(default = "default_flow_cfl")]
     pub flow_cfl: Real,
     /// Viscous number C_v in Δt ≤ C_v ρ l0² / η_max. Default 0.125.

@@ -1,7 +1,7 @@
 //! Wall pressure sensors and water-level gauges against measured time series (a dam break
 //! hitting a wall, Lobovsky et al. 2014).
 
-use super::shared::{line, sim};
+use super::shared::{insert_medians, line, sim};
 use super::{CaseRun, CheckKind, Evaluation, Table};
 use crate::{ValidationError, metrics};
 use serde::{Deserialize, Serialize};
@@ -92,16 +92,6 @@ fn sensor_metrics(label: &str, simulated: &[(f64, f64)], measured: &[(f64, f64)]
     arrival_metrics(simulated, measured, &mut named);
 }
 
-/// The median of `values` (NaN for none; a NaN among them sorts last).
-fn median(values: &mut [f64]) -> f64 {
-    if values.is_empty() {
-        return f64::NAN;
-    }
-    values.sort_by(|a, b| a.total_cmp(b));
-    let mid = values.len() / 2;
-    if values.len() % 2 == 1 { values[mid] } else { 0.5 * (values[mid - 1] + values[mid]) }
-}
-
 impl CheckKind for PressureSensor {
     fn references(&self, root: &Path, _case_dir: &Path) -> Result<Vec<Table>, String> {
         self.sensors.iter().chain(&self.water_levels).map(|g| metrics::read_table(&root.join(&g.reference))).collect()
@@ -176,12 +166,7 @@ impl CheckKind for PressureSensor {
                     }
                 }
             }
-            for (name, mut values) in realisations {
-                let spread = values.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-                    - values.iter().copied().fold(f64::INFINITY, f64::min);
-                out.values.insert(format!("{name}_median"), median(&mut values));
-                out.values.insert(format!("{name}_spread"), spread);
-            }
+            insert_medians(realisations, &mut out.values);
         }
         if !level_errors.is_empty() {
             // NaN (a gauge with nothing compared) is the largest: it fails any tolerance.
@@ -194,6 +179,7 @@ impl CheckKind for PressureSensor {
 
 #[cfg(test)]
 mod tests {
+    use super::super::shared::median;
     use super::*;
 
     #[test]

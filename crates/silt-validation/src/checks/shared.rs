@@ -105,3 +105,24 @@ pub(crate) fn probes_exist<'a>(
         None => Ok(()),
     }
 }
+
+/// The median of `values` (NaN for none; a NaN among them sorts last).
+pub(super) fn median(values: &mut [f64]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    values.sort_by(|a, b| a.total_cmp(b));
+    let mid = values.len() / 2;
+    if values.len() % 2 == 1 { values[mid] } else { 0.5 * (values[mid - 1] + values[mid]) }
+}
+
+/// `<name>_median` and `<name>_spread` (largest minus smallest) of each metric over its
+/// realisations (a case's run and its repeats), into `values`.
+pub(super) fn insert_medians<K: AsRef<str>>(realisations: BTreeMap<K, Vec<f64>>, values: &mut BTreeMap<String, f64>) {
+    for (name, mut of_name) in realisations {
+        let spread = of_name.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            - of_name.iter().copied().fold(f64::INFINITY, f64::min);
+        values.insert(format!("{}_median", name.as_ref()), median(&mut of_name));
+        values.insert(format!("{}_spread", name.as_ref()), spread);
+    }
+}

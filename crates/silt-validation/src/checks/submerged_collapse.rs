@@ -1,10 +1,12 @@
 //! A granular column collapsing under a viscous liquid against measured fronts, deposit profiles
 //! and base pore pressures (Rondon, Pouliquen & Aussillous 2011).
 
-use super::shared::{dots, line, sim};
+use super::shared::{dots, insert_medians, line, sim};
 use super::{CaseRun, CheckKind, Evaluation, Table};
 use crate::{ValidationError, metrics};
 use serde::{Deserialize, Serialize};
+use silt_runner::RunOutcome;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The submerged collapse of a column of length L0 and height H0 against the wall at
@@ -26,7 +28,12 @@ use std::path::{Path, PathBuf};
 ///   counterpart, `<label>_pore_pressure_sign_right` (1 when both have the same sign) and
 ///   `<label>_pore_pressure_rms_over_extremum`;
 /// - with `other_case`, `runout_over_other` (this run's final runout over that case's, in the
-///   same validation, same method).
+///   same validation, same method);
+/// - with `repeats`, the case's run is repeated with each of those reorder intervals (the order
+///   of the particles in memory, and so the round-off of every sum, differs; a single-precision
+///   change moved the dense runout by 14 points of error), and `front_mean_rel_error`,
+///   `final_runout_rel_error`, `t90_rel_error` and `deposit_rms_over_height_last` gain
+///   `_median` (over the case's run and its repeats) and `_spread` (largest minus smallest).
 #[derive(Clone, Debug, Deserialize, Serialize)]
 pub struct SubmergedCollapse {
     /// Name of the sediment fluid (its surface column in the profile CSV).
@@ -53,6 +60,10 @@ pub struct SubmergedCollapse {
     /// Another case whose final runout this one's is compared with, if any.
     #[serde(default)]
     pub other_case: Option<String>,
+    /// Reorder intervals [steps] of the repeats of the case's run (none by default; not run
+    /// for the refinement study's spacings).
+    #[serde(default)]
+    pub repeats: Vec<u64>,
 }
 
 /// The time at which `series` first reaches `level` (linear between samples), NaN if never.
@@ -70,12 +81,78 @@ fn extremum(series: &[(f64, f64)]) -> f64 {
     series.iter().map(|p| p.1).fold(f64::NAN, |best, v| if best.is_nan() || v.abs() > best.abs() { v } else { best })
 }
 
+/// The final runout L∞ − L0 and the time to 90 % of it, simulated and measured.
+struct Runout {
+    final_runout: f64,
+    reference: f64,
+    t90: f64,
+    reference_t90: f64,
+}
+
+impl Runout {
+    /// From the front length L (from the back wall) at the times `ts` and the measured front.
+    fn of(ts: &[f64], ls: &[f64], measured_front: &[(f64, f64)], column_length: f64) -> Self {
+        let simulated: Vec<(f64, f64)> = ts.iter().zip(ls).map(|(t, l)| (*t, l - column_length)).collect();
+        let measured: Vec<(f64, f64)> = measured_front.iter().map(|(t, l)| (*t, l - column_length)).collect();
+        let final_runout = simulated.last().map_or(f64::NAN, |p| p.1);
+        let reference = measured.last().map_or(f64::NAN, |p| p.1);
+        let t90 = first_reaching(&simulated, 0.9 * final_runout);
+        let reference_t90 = first_reaching(&measured, 0.9 * reference);
+        Self { final_runout, reference, t90, reference_t90 }
+    }
+
+    fn rel_error(&self) -> f64 {
+        (self.final_runout - self.reference).abs() / self.reference
+    }
+
+    fn t90_rel_error(&self) -> f64 {
+        (self.t90 - self.reference_t90).abs() / self.reference_t90
+    }
+}
+
 impl SubmergedCollapse {
-    /// The run's front `(t, L)`: the probe's centre plus half a spacing.
-    fn front_series(&self, run: &CaseRun<'_>) -> Vec<(f64, f64)> {
-        let series = &run.main_run().0.series;
-        let half = 0.5 * run.scene.particle_spacing;
-        series.time.iter().zip(&series.values[self.front_probe]).map(|(t, x)| (*t, x + half)).collect()
+    /// A run's front `(t, x)`: the probe's centre plus half a spacing.
+    fn front_of(&self, outcome: &RunOutcome, spacing: f64) -> Vec<(f64, f64)> {
+        let series = &outcome.series;
+        series.time.iter().zip(&series.values[self.front_probe]).map(|(t, x)| (*t, x + 0.5 * spacing)).collect()
+    }
+
+    /// A run's deposit surface `(x, y)` of `phase` at `time`: the profile written at the first
+    /// step at or after it (within 0.1 s), empty columns at 0.
+    fn deposit_of(outcome: &RunOutcome, time: f64, phase: usize) -> Option<Vec<(f64, f64)>> {
+        let profile = outcome.profiles.iter().find(|p| p.time >= time - 1e-9 && p.time - time < 0.1)?;
+        let top = &profile.top_of_phase[phase];
+        Some(profile.x.iter().zip(top).map(|(&x, &y)| (x, if y.is_finite() { y } else { 0.0 })).collect())
+    }
+
+    /// What the repeats take medians of, for one run: the front's mean relative error, the
+    /// final runout's and the time to 90 % of it's, and the last measured deposit's RMS over H0.
+    fn realisation(
+        &self,
+        outcome: &RunOutcome,
+        spacing: f64,
+        phase: Option<usize>,
+        measured_front: &[(f64, f64)],
+        measured_profiles: &[Table],
+    ) -> [(&'static str, f64); 4] {
+        let front = self.front_of(outcome, spacing);
+        let end = front.last().map_or(0.0, |p| p.0);
+        let (ts, ls): (Vec<f64>, Vec<f64>) = front.iter().map(|&(t, x)| (t, x - self.back_wall_x)).unzip();
+        let errors = metrics::relative_errors(&ts, &ls, measured_front, end);
+        let runout = Runout::of(&ts, &ls, measured_front, self.column_length);
+        let mut last_rms = f64::NAN;
+        for ((time, _), measured) in self.profiles.iter().zip(measured_profiles) {
+            if let Some(ours) = phase.and_then(|k| Self::deposit_of(outcome, *time, k)) {
+                let shifted: Vec<(f64, f64)> = measured.iter().map(|(x, y)| (self.back_wall_x + x, *y)).collect();
+                last_rms = metrics::rms_vertical_distance(&ours, &shifted) / self.column_height;
+            }
+        }
+        [
+            ("front_mean_rel_error", errors.mean_abs),
+            ("final_runout_rel_error", runout.rel_error()),
+            ("t90_rel_error", runout.t90_rel_error()),
+            ("deposit_rms_over_height_last", last_rms),
+        ]
     }
 
     /// The final front of the same method's run of `case` in this validation, from its
@@ -118,7 +195,7 @@ impl CheckKind for SubmergedCollapse {
         let back = self.back_wall_x;
 
         // The front against time.
-        let front = self.front_series(run);
+        let front = self.front_of(outcome, run.scene.particle_spacing);
         let end = front.last().map_or(0.0, |p| p.0);
         let (ts, ls): (Vec<f64>, Vec<f64>) = front.iter().map(|&(t, x)| (t, x - back)).unzip();
         let errors = metrics::relative_errors(&ts, &ls, &measured_front, end);
@@ -132,18 +209,14 @@ impl CheckKind for SubmergedCollapse {
         }
 
         // Final runout and the time to 90 % of it.
-        let runout_series: Vec<(f64, f64)> = ts.iter().zip(&ls).map(|(t, l)| (*t, l - l0)).collect();
-        let measured_runout: Vec<(f64, f64)> = measured_front.iter().map(|(t, l)| (*t, l - l0)).collect();
-        let final_runout = runout_series.last().map_or(f64::NAN, |p| p.1);
-        let reference_runout = measured_runout.last().map_or(f64::NAN, |p| p.1);
+        let runout = Runout::of(&ts, &ls, &measured_front, l0);
+        let final_runout = runout.final_runout;
         values.insert("final_runout_m".into(), final_runout);
-        values.insert("reference_final_runout_m".into(), reference_runout);
-        values.insert("final_runout_rel_error".into(), (final_runout - reference_runout).abs() / reference_runout);
-        let t90 = first_reaching(&runout_series, 0.9 * final_runout);
-        let reference_t90 = first_reaching(&measured_runout, 0.9 * reference_runout);
-        values.insert("t90_s".into(), t90);
-        values.insert("reference_t90_s".into(), reference_t90);
-        values.insert("t90_rel_error".into(), (t90 - reference_t90).abs() / reference_t90);
+        values.insert("reference_final_runout_m".into(), runout.reference);
+        values.insert("final_runout_rel_error".into(), runout.rel_error());
+        values.insert("t90_s".into(), runout.t90);
+        values.insert("reference_t90_s".into(), runout.reference_t90);
+        values.insert("t90_rel_error".into(), runout.t90_rel_error());
         let reference_front_line: Vec<(f64, f64)> = measured_front.iter().map(|(t, l)| (*t, back + l)).collect();
         let simulated_front_line: Vec<(f64, f64)> = front.clone();
         out.figures.push(run.figure(
@@ -161,18 +234,7 @@ impl CheckKind for SubmergedCollapse {
         // Every measured time in one chart as well, each time's pair in its own colour.
         let mut all_times = Vec::new();
         for ((time, _), measured) in self.profiles.iter().zip(&measured_profiles) {
-            // Written at the first step at or after the time.
-            let Some(profile) = outcome.profiles.iter().find(|p| p.time >= time - 1e-9 && p.time - time < 0.1) else {
-                continue;
-            };
-            let Some(k) = phase else { continue };
-            let ours: Vec<(f64, f64)> = profile
-                .x
-                .iter()
-                .copied()
-                .zip(profile.top_of_phase[k].iter().copied())
-                .map(|(x, y)| (x, if y.is_finite() { y } else { 0.0 }))
-                .collect();
+            let Some(ours) = phase.and_then(|k| Self::deposit_of(outcome, *time, k)) else { continue };
             let shifted: Vec<(f64, f64)> = measured.iter().map(|(x, y)| (back + x, *y)).collect();
             let rms = metrics::rms_vertical_distance(&ours, &shifted) / h0;
             let t = format!("{time}");
@@ -237,6 +299,23 @@ impl CheckKind for SubmergedCollapse {
                 "p_e [Pa]",
                 lines,
             ));
+        }
+        if !self.repeats.is_empty() && !run.refinement_run {
+            let spacing = run.scene.particle_spacing;
+            let mut realisations: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+            let mut keep = |metrics: [(&'static str, f64); 4]| {
+                for (name, value) in metrics {
+                    realisations.entry(name).or_default().push(value);
+                }
+            };
+            keep(self.realisation(outcome, spacing, phase, &measured_front, &measured_profiles));
+            for &interval in &self.repeats {
+                let mut scene = run.scene.clone();
+                scene.numerics.reorder_interval = interval;
+                let (repeat, _) = run.run_repeat(&scene, &format!("reorder_{interval}"))?;
+                keep(self.realisation(&repeat, spacing, phase, &measured_front, &measured_profiles));
+            }
+            insert_medians(realisations, values);
         }
         if let Some(case) = &self.other_case {
             match self.other_final_front(run, case) {

@@ -115,11 +115,11 @@ pub enum ConsistentIteration {
     /// bottom-pressure noise 0.39 % of ρgH against 0.55 %, at 68 products per step against 130
     /// sweeps; dam break (l0 0.02 m to 1 s) 20.6 products per step against 22.0 sweeps. Quick
     /// validation: two-layer observed order 1.33 against 0.54, Lobovsky sensor-2 mean after
-    /// arrival 8.8 % off against 20 %. It does not pump with the density-invariance source
-    /// where the conjugate gradient and MPRGP do at the same tolerance (what differs: it is a
-    /// fixed polynomial in the matrix, like the sweeps, with no step lengths from inner products
-    /// that the clamped rows can upset); at 1e-4 it does begin to (hydrostatic noise 1.25 %),
-    /// hence the tighter tolerance. 2e-5 costs what Jacobi did on the dam break but moved the
+    /// arrival 8.8 % off against 20 %. With the density-invariance source it pumps far less
+    /// than the conjugate gradient and MPRGP (hydrostatic noise at a tolerance of 1e-4: 1.25 %
+    /// against 11 % and 27 %; what differs: it is a fixed polynomial in the matrix, like the
+    /// sweeps, with no step lengths from inner products that the clamped rows can upset), but
+    /// that 1.25 % is why the tolerance is tighter. 2e-5 costs what Jacobi did on the dam break but moved the
     /// two-layer water probe to 2.5 % off (its tolerance 2 %; that probe's mean over a second
     /// moves by 2–3 % from one second to the next of the same run, under either iteration).
     #[default]
@@ -712,10 +712,11 @@ impl MatrixFree {
 /// dam break at l0 0.02 m (Koshizuka kernel), 2.68 on the hydrostatic tank (Wendland).
 const CHEBYSHEV_MAX_EIGENVALUE: Real = 4.0;
 /// The Chebyshev polynomial damps the spectrum from `max / ratio` up; modes below still fall,
-/// more slowly (they are what the warm start and the next steps carry). 100 against 30 and 300:
-/// dam break l0 0.02 m to 0.6 s at a tolerance of 1e-5, 27 products per step against 50 and 34;
-/// the hydrostatic tank (l0 0.025 m), 79 against 121 and 37, its bottom-pressure noise 0.30 %
-/// of ρgH against 0.35 and 0.36 %.
+/// more slowly (they are what the warm start and the next steps carry). 100 against 30 and 300
+/// at a tolerance of 1e-5 (tops of 3.2 to 4): dam break l0 0.02 m to 0.6 s, 27 products per
+/// step against 50 and 34; the hydrostatic tank (l0 0.025 m), 79 against 121 and 37, its
+/// bottom-pressure noise 0.30 % of ρgH against 0.35 and 0.36 %. The deep tank would take 300,
+/// the dam break, the project's main case, takes 100.
 const CHEBYSHEV_EIGENVALUE_RATIO: Real = 100.0;
 
 impl MatrixFree {

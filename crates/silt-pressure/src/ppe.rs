@@ -115,7 +115,9 @@ pub enum ConsistentIteration {
     /// bottom-pressure noise 0.39 % of ρgH against 0.55 %, at 68 products per step against 130
     /// sweeps; dam break (l0 0.02 m to 1 s) 20.6 products per step against 22.0 sweeps. Quick
     /// validation: two-layer observed order 1.33 against 0.54, Lobovsky sensor-2 mean after
-    /// arrival 8.8 % off against 20 %. With the density-invariance source it pumps far less
+    /// arrival 8.8 % off against 20 %; but the sensor-1 mean 11.8 % against 5.6 % (a median of
+    /// three realisations 1.3 to 13 % apart) and the sensor-1 peak 217 % against 115 %, the
+    /// dam-break front speed 0.89 % against 0.35 %. With the density-invariance source it pumps far less
     /// than the conjugate gradient and MPRGP (hydrostatic noise at a tolerance of 1e-4: 1.25 %
     /// against 11 % and 27 %; what differs: it is a fixed polynomial in the matrix, like the
     /// sweeps, with no step lengths from inner products that the clamped rows can upset), but

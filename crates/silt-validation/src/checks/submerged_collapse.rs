@@ -110,6 +110,44 @@ impl Runout {
     }
 }
 
+/// A run's deposit surface at one measured time, beside the measured one.
+struct Deposit {
+    time: f64,
+    simulated: Vec<(f64, f64)>,
+    /// The measured surface, x from the back wall's position.
+    measured: Vec<(f64, f64)>,
+    rms_over_height: f64,
+}
+
+/// One run (the case's or a repeat) against the measurements.
+struct Realisation {
+    /// The front `(t, x)`, and its times and lengths from the back wall.
+    front: Vec<(f64, f64)>,
+    ts: Vec<f64>,
+    ls: Vec<f64>,
+    errors: metrics::RelativeErrors,
+    runout: Runout,
+    /// At each measured time the run reached.
+    deposits: Vec<Deposit>,
+}
+
+impl Realisation {
+    /// The RMS vertical distance over H0 at the last measured time the run reached.
+    fn last_deposit_rms(&self) -> f64 {
+        self.deposits.last().map_or(f64::NAN, |d| d.rms_over_height)
+    }
+
+    /// What the repeats take medians of.
+    fn headline(&self) -> [(&'static str, f64); 4] {
+        [
+            ("front_mean_rel_error", self.errors.mean_abs),
+            ("final_runout_rel_error", self.runout.rel_error()),
+            ("t90_rel_error", self.runout.t90_rel_error()),
+            ("deposit_rms_over_height_last", self.last_deposit_rms()),
+        ]
+    }
+}
+
 impl SubmergedCollapse {
     /// A run's front `(t, x)`: the probe's centre plus half a spacing.
     fn front_of(&self, outcome: &RunOutcome, spacing: f64) -> Vec<(f64, f64)> {
@@ -125,8 +163,7 @@ impl SubmergedCollapse {
         Some(profile.x.iter().zip(top).map(|(&x, &y)| (x, if y.is_finite() { y } else { 0.0 })).collect())
     }
 
-    /// What the repeats take medians of, for one run: the front's mean relative error, the
-    /// final runout's and the time to 90 % of it's, and the last measured deposit's RMS over H0.
+    /// One run's front, runout and deposit surfaces against the measured ones.
     fn realisation(
         &self,
         outcome: &RunOutcome,
@@ -134,25 +171,25 @@ impl SubmergedCollapse {
         phase: Option<usize>,
         measured_front: &[(f64, f64)],
         measured_profiles: &[Table],
-    ) -> [(&'static str, f64); 4] {
+    ) -> Realisation {
+        let back = self.back_wall_x;
         let front = self.front_of(outcome, spacing);
         let end = front.last().map_or(0.0, |p| p.0);
-        let (ts, ls): (Vec<f64>, Vec<f64>) = front.iter().map(|&(t, x)| (t, x - self.back_wall_x)).unzip();
+        let (ts, ls): (Vec<f64>, Vec<f64>) = front.iter().map(|&(t, x)| (t, x - back)).unzip();
         let errors = metrics::relative_errors(&ts, &ls, measured_front, end);
         let runout = Runout::of(&ts, &ls, measured_front, self.column_length);
-        let mut last_rms = f64::NAN;
-        for ((time, _), measured) in self.profiles.iter().zip(measured_profiles) {
-            if let Some(ours) = phase.and_then(|k| Self::deposit_of(outcome, *time, k)) {
-                let shifted: Vec<(f64, f64)> = measured.iter().map(|(x, y)| (self.back_wall_x + x, *y)).collect();
-                last_rms = metrics::rms_vertical_distance(&ours, &shifted) / self.column_height;
-            }
-        }
-        [
-            ("front_mean_rel_error", errors.mean_abs),
-            ("final_runout_rel_error", runout.rel_error()),
-            ("t90_rel_error", runout.t90_rel_error()),
-            ("deposit_rms_over_height_last", last_rms),
-        ]
+        let deposits = self
+            .profiles
+            .iter()
+            .zip(measured_profiles)
+            .filter_map(|((time, _), measured)| {
+                let ours = Self::deposit_of(outcome, *time, phase?)?;
+                let shifted: Vec<(f64, f64)> = measured.iter().map(|(x, y)| (back + x, *y)).collect();
+                let rms = metrics::rms_vertical_distance(&ours, &shifted) / self.column_height;
+                Some(Deposit { time: *time, simulated: ours, measured: shifted, rms_over_height: rms })
+            })
+            .collect();
+        Realisation { front, ts, ls, errors, runout, deposits }
     }
 
     /// The final front of the same method's run of `case` in this validation, from its
@@ -191,25 +228,24 @@ impl CheckKind for SubmergedCollapse {
             (0..self.profiles.len()).map(|_| references.next().unwrap_or_default()).collect();
         let measured_pressure = references.next().unwrap_or_default();
         let values = &mut out.values;
-        let (l0, h0) = (self.column_length, self.column_height);
         let back = self.back_wall_x;
+        let spacing = run.scene.particle_spacing;
+        let phase = run.scene.fluids.iter().position(|f| f.name == self.sediment);
+        let main = self.realisation(outcome, spacing, phase, &measured_front, &measured_profiles);
 
         // The front against time.
-        let front = self.front_of(outcome, run.scene.particle_spacing);
-        let end = front.last().map_or(0.0, |p| p.0);
-        let (ts, ls): (Vec<f64>, Vec<f64>) = front.iter().map(|&(t, x)| (t, x - back)).unzip();
-        let errors = metrics::relative_errors(&ts, &ls, &measured_front, end);
+        let errors = &main.errors;
         values.insert("front_mean_rel_error".into(), errors.mean_abs);
         values.insert("front_mean_signed_error".into(), errors.mean_signed);
         values.insert("front_points_compared".into(), errors.n_points as f64);
         if let Some(&(t_first, l_first)) = measured_front.first()
-            && let Some(l) = metrics::interpolate(&ts, &ls, t_first)
+            && let Some(l) = metrics::interpolate(&main.ts, &main.ls, t_first)
         {
             values.insert("front_offset_m".into(), l_first - l);
         }
 
         // Final runout and the time to 90 % of it.
-        let runout = Runout::of(&ts, &ls, &measured_front, l0);
+        let runout = &main.runout;
         let final_runout = runout.final_runout;
         values.insert("final_runout_m".into(), final_runout);
         values.insert("reference_final_runout_m".into(), runout.reference);
@@ -218,38 +254,31 @@ impl CheckKind for SubmergedCollapse {
         values.insert("reference_t90_s".into(), runout.reference_t90);
         values.insert("t90_rel_error".into(), runout.t90_rel_error());
         let reference_front_line: Vec<(f64, f64)> = measured_front.iter().map(|(t, l)| (*t, back + l)).collect();
-        let simulated_front_line: Vec<(f64, f64)> = front.clone();
         out.figures.push(run.figure(
             "front",
             "front against time",
             "t [s]",
             "front x [m]",
-            vec![line(sim(run.method, ""), simulated_front_line), dots("Rondon et al. (2011)", reference_front_line)],
+            vec![line(sim(run.method, ""), main.front.clone()), dots("Rondon et al. (2011)", reference_front_line)],
         ));
 
         // Deposit profiles at the measured times the run reached.
         let column = format!("{}_surface_m", self.sediment);
-        let phase = run.scene.fluids.iter().position(|f| f.name == self.sediment);
-        let mut last_rms = f64::NAN;
         // Every measured time in one chart as well, each time's pair in its own colour.
         let mut all_times = Vec::new();
-        for ((time, _), measured) in self.profiles.iter().zip(&measured_profiles) {
-            let Some(ours) = phase.and_then(|k| Self::deposit_of(outcome, *time, k)) else { continue };
-            let shifted: Vec<(f64, f64)> = measured.iter().map(|(x, y)| (back + x, *y)).collect();
-            let rms = metrics::rms_vertical_distance(&ours, &shifted) / h0;
-            let t = format!("{time}");
-            values.insert(format!("deposit_rms_over_height_t{t}"), rms);
+        for deposit in &main.deposits {
+            let (ours, shifted) = (&deposit.simulated, &deposit.measured);
+            let t = format!("{}", deposit.time);
+            values.insert(format!("deposit_rms_over_height_t{t}"), deposit.rms_over_height);
             // Where each deposit is at least one spacing thick: what a run at this spacing can
             // resolve of a front whose last centimetres are a few grains thick.
-            let spacing = run.scene.particle_spacing;
-            let (sim_edge, measured_edge) = (thick_until(&ours, spacing), thick_until(&shifted, spacing));
+            let (sim_edge, measured_edge) = (thick_until(ours, spacing), thick_until(shifted, spacing));
             values.insert(format!("resolved_front_t{t}_m"), sim_edge - back);
             values.insert(format!("reference_resolved_front_t{t}_m"), measured_edge - back);
             values.insert(
                 format!("resolved_front_rel_error_t{t}"),
                 (sim_edge - measured_edge).abs() / (measured_edge - back),
             );
-            last_rms = rms;
             all_times.push(line(sim(run.method, &format!("t = {t} s")), ours.clone()));
             all_times.push(dots(format!("Rondon et al. (2011), t = {t} s"), shifted.clone()));
             out.figures.push(run.figure(
@@ -257,7 +286,7 @@ impl CheckKind for SubmergedCollapse {
                 &format!("deposit surface at t = {t} s (column: {column})"),
                 "x [m]",
                 "y [m]",
-                vec![line(sim(run.method, ""), ours), dots("Rondon et al. (2011)", shifted)],
+                vec![line(sim(run.method, ""), ours.clone()), dots("Rondon et al. (2011)", shifted.clone())],
             ));
         }
         if !all_times.is_empty() {
@@ -269,7 +298,7 @@ impl CheckKind for SubmergedCollapse {
                 all_times,
             ));
         }
-        values.insert("deposit_rms_over_height_last".into(), last_rms);
+        values.insert("deposit_rms_over_height_last".into(), main.last_deposit_rms());
 
         // The base's excess pore pressure.
         let series = &outcome.series;
@@ -301,26 +330,25 @@ impl CheckKind for SubmergedCollapse {
             ));
         }
         if !self.repeats.is_empty() && !run.refinement_run {
-            let spacing = run.scene.particle_spacing;
             let mut realisations: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
-            let mut keep = |metrics: [(&'static str, f64); 4]| {
-                for (name, value) in metrics {
+            let mut keep = |realisation: &Realisation| {
+                for (name, value) in realisation.headline() {
                     realisations.entry(name).or_default().push(value);
                 }
             };
-            keep(self.realisation(outcome, spacing, phase, &measured_front, &measured_profiles));
+            keep(&main);
             for &interval in &self.repeats {
                 let mut scene = run.scene.clone();
                 scene.numerics.reorder_interval = interval;
                 let (repeat, _) = run.run_repeat(&scene, &format!("reorder_{interval}"))?;
-                keep(self.realisation(&repeat, spacing, phase, &measured_front, &measured_profiles));
+                keep(&self.realisation(&repeat, spacing, phase, &measured_front, &measured_profiles));
             }
             insert_medians(realisations, values);
         }
         if let Some(case) = &self.other_case {
             match self.other_final_front(run, case) {
                 Some(other_front) => {
-                    values.insert("runout_over_other".into(), final_runout / (other_front - back - l0));
+                    values.insert("runout_over_other".into(), final_runout / (other_front - back - self.column_length));
                 }
                 None => out.notes.push(format!("{case} did not run in this validation: no runout comparison")),
             }

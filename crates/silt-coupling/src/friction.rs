@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
-use silt_operators::{Stencil, Weight};
+use silt_operators::{Stencil, Weight, compression_factor};
 use silt_particles::Kind;
 
 /// Which pressure the friction of a pressure-dependent law sees (METHOD.md §3).
@@ -19,6 +19,11 @@ use silt_particles::Kind;
 ///   pressure of the rows below, exact for a hydrostatic (linear) field;
 /// - in a sheared layer the pressure alternates from row to row by ±15 % as rows slide over
 ///   each other; the friction follows the weighted mean instead.
+///
+/// What is reconstructed from a particle whose neighbours are all fully supported is not its
+/// pressure but the mean normal stress of its pressure-gradient pairs (see
+/// [`friction_pressure`]): the same on the lattice, but the weight of a sheared layer, whose
+/// rows slide past one another, stands on a particle pressure 0.8 % above it.
 ///
 /// A particle with no fully supported neighbour keeps its own pressure.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -49,6 +54,9 @@ pub(crate) struct FrictionScratch {
     pub pressure: Vec<Real>,
     /// Corrected pressure gradient of the fully supported particles [Pa/m].
     gradient: Vec<Vec2>,
+    /// Mean normal stress of the fully supported particles' pair forces [Pa] (see
+    /// [`friction_pressure`]).
+    virial: Vec<Real>,
     /// Pore-fluid surface per x bin [m] (−∞ where the bin holds no pore fluid).
     levels: Vec<Real>,
 }
@@ -88,12 +96,24 @@ pub(crate) fn level_at(levels: &[Real], x: Real, x_min: Real, bin: Real) -> Real
 }
 
 /// Fills `scratch.pressure` for every particle (meaningful for fluid particles);
-/// `pore_unit_weight` is ρ_w |g_y| of the pore fluid [Pa/m], `x_range` the domain's x extent.
+/// `pore_unit_weight` is ρ_w |g_y| of the pore fluid [Pa/m], `x_range` the domain's x extent;
+/// `source` the particles that carry pressure in the momentum equation's gradient and
+/// `compression` its compression weight's number density, if any.
+///
+/// What is reconstructed is each fully supported particle's mean normal stress, the virial of
+/// its pair forces, `π_i = (1/(2 s0)) Σ_j (p_i + p_j) f_i f_j |w'(r)| r` (the pressure-gradient
+/// pairs, `f` the compression weight): `p_i` on a square lattice and for a linear field, but on
+/// rows sliding past one another their moment `Σ |w'| r` averages 0.989 of the lattice's
+/// (`s0`), so the weight of a sheared layer stands on a particle pressure 1 % above it while
+/// the stress its pairs carry is the weight's; the friction follows the stress. Its pair mean
+/// also takes out most of the row-to-row alternation of the particle pressure.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn friction_pressure<W: Weight>(
     stencil: &Stencil<'_, W>,
     pressure: &[Real],
     number_density: &[Real],
+    source: &[bool],
+    compression: Option<&[Real]>,
     kind: &[Kind],
     phase_of: impl Fn(usize) -> u16 + Sync,
     choice: FrictionPressure,
@@ -122,28 +142,46 @@ pub(crate) fn friction_pressure<W: Weight>(
     // its fully supported fluid and its wall neighbours (dummies carry no pressure, cut
     // particles a wrong one).
     scratch.gradient.resize(n, Vec2::zeros());
-    scratch.gradient.par_iter_mut().enumerate().with_min_len(512).for_each(|(i, out)| {
-        *out = Vec2::zeros();
-        if !full(i) {
-            return;
-        }
-        let (mut mxx, mut mxy, mut myy, mut g) = (0.0, 0.0, 0.0, Vec2::zeros());
-        stencil.for_each_pair(i, |j, x_ij, r2, w| {
-            // Only values that are themselves right: fully supported fluid, and walls.
-            if full(j) || kind[j] == Kind::Wall {
-                let c = w / r2;
-                mxx += x_ij.x * x_ij.x * c;
-                mxy += x_ij.x * x_ij.y * c;
-                myy += x_ij.y * x_ij.y * c;
-                g += x_ij * ((pressure[j] - pressure[i]) * c);
+    scratch.virial.resize(n, 0.0);
+    let virial_scale = 0.5 / stencil.reference.s0;
+    scratch.gradient.par_iter_mut().zip(scratch.virial.par_iter_mut()).enumerate().with_min_len(512).for_each(
+        |(i, (out, virial))| {
+            *out = Vec2::zeros();
+            *virial = pressure[i];
+            if !full(i) {
+                return;
             }
-        });
-        let det = mxx * myy - mxy * mxy;
-        if det > 1e-3 * 0.25 * n0 * n0 {
-            *out = Vec2::new(myy * g.x - mxy * g.y, mxx * g.y - mxy * g.x) / det;
-        }
-    });
-    let gradient = &scratch.gradient;
+            let (mut mxx, mut mxy, mut myy, mut g) = (0.0, 0.0, 0.0, Vec2::zeros());
+            let factor_i = compression_factor(compression, n0, i);
+            let (mut stress, mut deep) = (0.0, true);
+            stencil.for_each_pair(i, |j, x_ij, r2, w| {
+                // Only values that are themselves right: fully supported fluid, and walls.
+                if full(j) || kind[j] == Kind::Wall {
+                    let c = w / r2;
+                    mxx += x_ij.x * x_ij.x * c;
+                    mxy += x_ij.x * x_ij.y * c;
+                    myy += x_ij.y * x_ij.y * c;
+                    g += x_ij * ((pressure[j] - pressure[i]) * c);
+                }
+                // A cut neighbour's pressure is not its stress (the MPS pressure of a free
+                // surface's top rows is near zero): such a particle keeps its own pressure.
+                deep &= kind[j] != Kind::Fluid || full(j);
+                if source[j] {
+                    let r = r2.sqrt();
+                    let pair = (pressure[i] + pressure[j]) * (factor_i * compression_factor(compression, n0, j));
+                    stress += pair * -stencil.weight.derivative(r) * r;
+                }
+            });
+            if deep {
+                *virial = stress * virial_scale;
+            }
+            let det = mxx * myy - mxy * mxy;
+            if det > 1e-3 * 0.25 * n0 * n0 {
+                *out = Vec2::new(myy * g.x - mxy * g.y, mxx * g.y - mxy * g.x) / det;
+            }
+        },
+    );
+    let (gradient, virial) = (&scratch.gradient, &scratch.virial);
     // Weight of a particle's own value: a neighbour's at one spacing.
     let self_weight = stencil.weight.weight(l0);
     scratch.pressure.resize(n, 0.0);
@@ -152,11 +190,11 @@ pub(crate) fn friction_pressure<W: Weight>(
             *out = pressure[i];
             return;
         }
-        let (mut sum, mut weight) = if full(i) { (pressure[i] * self_weight, self_weight) } else { (0.0, 0.0) };
+        let (mut sum, mut weight) = if full(i) { (virial[i] * self_weight, self_weight) } else { (0.0, 0.0) };
         stencil.for_each_pair(i, |j, x_ij, _, w| {
             if full(j) {
                 // x_i − x_j = −x_ij.
-                sum += (pressure[j] - gradient[j].dot(&x_ij)) * w;
+                sum += (virial[j] - gradient[j].dot(&x_ij)) * w;
                 weight += w;
             }
         });
@@ -245,7 +283,20 @@ mod tests {
             p.iter_mut().zip(&n).filter(|(_, n)| **n < FULL_SUPPORT * n0).for_each(|(p, _)| *p = 0.0);
         }
         let mut scratch = FrictionScratch::default();
-        friction_pressure(&stencil, &p, &n, &kind, |i| phase[i], choice, RHO_W * G, (0.0, 1.0), &mut scratch);
+        let source = vec![true; x.len()];
+        friction_pressure(
+            &stencil,
+            &p,
+            &n,
+            &source,
+            None,
+            &kind,
+            |i| phase[i],
+            choice,
+            RHO_W * G,
+            (0.0, 1.0),
+            &mut scratch,
+        );
         (x, scratch.pressure)
     }
 
@@ -306,6 +357,65 @@ mod tests {
                 assert!((p - exact).abs() < 1e-6 * RHO_S * G * 0.2, "at {pos:?}: {p} against {exact}");
             }
         }
+    }
+
+    #[test]
+    fn on_rows_sliding_past_one_another_the_friction_sees_the_weight_the_pairs_carry() {
+        // A block of rows, each shifted along x by a share `shift` of l0 against the one below,
+        // under a hydrostatic pressure scaled so that the conservative gradient at the middle
+        // balances the weight exactly, as a sheared layer's pressure settles: the particle
+        // pressure is then above the weight (by 0.8 % over the registries), the friction
+        // pressure, the mean normal stress of the pair forces, within 0.3 % of it.
+        let weight = Kernel::Wendland1995.with_radius(2.1 * L0);
+        let (m, unit_weight) = (24, RHO_S * G);
+        let top = m as Real * L0;
+        let middle = (m / 2) * m + m / 2;
+        let (mut particle, mut friction) = (0.0, 0.0);
+        let registries = 20;
+        for k in 0..registries {
+            let shift = k as Real / registries as Real;
+            let x: Vec<Vec2> = (0..m)
+                .flat_map(|j| {
+                    (0..m).map(move |i| vec2((i as Real + (j as Real * shift).rem_euclid(1.0)) * L0, j as Real * L0))
+                })
+                .collect();
+            let mut search = NeighbourSearch::new(vec2(-L0, -L0), vec2(top + 2.0 * L0, top + L0), 2.1 * L0);
+            let mut list = NeighbourList::new();
+            search.build(&x, &mut list);
+            let reference = Reference::from_lattice(&weight, L0);
+            let stencil = Stencil { neighbours: &list, positions: &x, weight, reference };
+            let hydrostatic: Vec<Real> = x.iter().map(|x| unit_weight * (top - x.y)).collect();
+            let all = vec![true; x.len()];
+            let mut g = vec![Vec2::zeros(); x.len()];
+            silt_operators::gradient_conservative(&stencil, &hydrostatic, &all, None, &mut g);
+            // −∂p/∂y = ρg at the middle.
+            let scale = unit_weight / -g[middle].y;
+            let p: Vec<Real> = hydrostatic.iter().map(|p| p * scale).collect();
+            let mut n = vec![0.0; x.len()];
+            number_density(&stencil, &mut n);
+            let kind = vec![Kind::Fluid; x.len()];
+            let mut scratch = FrictionScratch::default();
+            let unused = (0.0, 1.0);
+            friction_pressure(
+                &stencil,
+                &p,
+                &n,
+                &all,
+                None,
+                &kind,
+                |_| 0,
+                FrictionPressure::Total,
+                0.0,
+                unused,
+                &mut scratch,
+            );
+            let overburden = hydrostatic[middle];
+            particle += p[middle] / overburden / registries as Real;
+            friction += scratch.pressure[middle] / overburden / registries as Real;
+        }
+        eprintln!("over the weight: particle pressure {particle:.5}, friction pressure {friction:.5}");
+        assert!(particle > 1.006, "particle pressure over the weight {particle}");
+        assert!((friction - 1.0).abs() < 3e-3, "friction pressure over the weight {friction}");
     }
 
     #[test]

@@ -406,10 +406,18 @@ impl Simulation {
         strain_rate_corrected(&self.stencil(), &self.scratch.shear_velocity, &mut stage.strain_rate);
         if let Some(friction) = &mut stage.friction {
             let phase = &self.particles.phase;
+            let compression = compression_of(
+                self.pressure.policy(),
+                self.modules.continuity.is_some(),
+                &self.particles.number_density,
+                &self.particles.evolved_number_density,
+            );
             friction_pressure(
                 &self.stencil(),
                 &self.particles.pressure,
                 &self.particles.number_density,
+                &self.scratch.source,
+                compression,
                 &self.particles.kind,
                 |i| phase[i].0,
                 friction.choice,

@@ -104,7 +104,8 @@ pub(crate) fn level_at(levels: &[Real], x: Real, x_min: Real, bin: Real) -> Real
 /// its pair forces, `π_i = (1/(2 s0)) Σ_j (p_i + p_j) f_i f_j |w'(r)| r` (the pressure-gradient
 /// pairs, `f` the compression weight): `p_i` on a square lattice and for a linear field, but on
 /// rows sliding past one another their moment `Σ |w'| r` averages 0.989 of the lattice's
-/// (`s0`), so the weight of a sheared layer stands on a particle pressure 1 % above it while
+/// (`s0`), so the weight of a sheared layer stands on a particle pressure 0.8 % above it (1 %
+/// measured in the 24° incline's layer) while
 /// the stress its pairs carry is the weight's; the friction follows the stress. Its pair mean
 /// also takes out most of the row-to-row alternation of the particle pressure.
 #[allow(clippy::too_many_arguments)]

@@ -656,7 +656,7 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "known failure (issue 14): on rows sliding past one another the conservative gradient reads 0.9917 of ∂p/∂y over their registries (s0 is the aligned lattice's), so a sheared μ(I) layer stands on a pressure 0.8 % above its weight and the 24° incline runs 9 % slow"]
+    #[ignore = "known failure (issue 14): on rows sliding past one another the conservative gradient reads 0.9917 of ∂p/∂y over their registries (s0 is the aligned lattice's), so a sheared layer stands on a particle pressure 0.8 % above its weight (the μ(I) friction takes the pairs' stress instead, silt-coupling's friction module, but the momentum equation keeps the scale)"]
     fn the_conservative_gradient_keeps_its_scale_on_rows_sliding_past_one_another() {
         let (conservative, _) = sheared_gradient_scales(Kernel::Wendland1995.with_radius(2.1 * L0));
         assert!((conservative - 1.0).abs() < 2e-3, "conservative ∂p/∂y over registries {conservative}");

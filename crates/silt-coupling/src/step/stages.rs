@@ -406,12 +406,7 @@ impl Simulation {
         strain_rate_corrected(&self.stencil(), &self.scratch.shear_velocity, &mut stage.strain_rate);
         if let Some(friction) = &mut stage.friction {
             let phase = &self.particles.phase;
-            let compression = compression_of(
-                self.pressure.policy(),
-                self.modules.continuity.is_some(),
-                &self.particles.number_density,
-                &self.particles.evolved_number_density,
-            );
+            let compression = self.compression();
             friction_pressure(
                 &self.stencil(),
                 &self.particles.pressure,

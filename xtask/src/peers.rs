@@ -206,6 +206,15 @@ fn run_silt(root: &Path, method: Method, spacing: f64, sim_time: f64) -> Result<
     let record = pool
         .install(|| silt_validation::run_case_until("dam_break", Some(method), Some(sim_time), &options))
         .map_err(|e| e.to_string())?;
+    // A run that did not reach the end is no point of the comparison: its few steps would read
+    // as a speed-up.
+    if record.status != silt_validation::Status::Evaluated {
+        let why = record.note.as_deref().unwrap_or("no diagnosis");
+        return Err(format!(
+            "Silt {method} at l0 = {spacing} m did not run to t = {sim_time} s ({:?} at t = {:.4} s after {} steps): {why}",
+            record.status, record.simulated_time, record.n_steps
+        ));
+    }
     Ok(Row {
         solver: "Silt".into(),
         version: env!("CARGO_PKG_VERSION").into(),

@@ -20,20 +20,22 @@ pub struct TimeStepLimits {
     #[serde(default = "default_cfl")]
     pub cfl: Real,
     /// CFL number on the flow speed alone, Δt ≤ C l0 / |u|max, for a method without a sound speed
-    /// (semi-implicit). Default 0.4: the stability map's dam break is stable at 0.5 and diverges
-    /// at 1, and 0.4 was measured on every case of the quick validation under PPE against 0.3
+    /// (semi-implicit). Default 0.3; the stability map's dam break is stable at 0.5 and diverges
+    /// at 1. 0.4 was measured on every case of the quick validation under PPE against 0.3
     /// (Chebyshev iteration, 2026-12-24): the dam break takes 1.3 times fewer steps (1,316 →
-    /// 1,028 to 1 s at l0 0.02 m); its front speed error at the finest quick spacing 0.9 → 1.8 %
-    /// (at l0 0.02 m, tolerance 1e-4: −0.3 → +0.3 %), column height 1.25 → 1.39 %; Lobovsky
-    /// sensor-1 mean after arrival (median of three) 11.8 → 6.7 % off, its peak 217 → 75 % high,
-    /// sensor-2 mean 8.8 → 17 % off; hydrostatic bottom-pressure noise 0.39 → 0.35 % of ρgH,
-    /// observed order 2.06 → 1.83; two-layer order 1.39 → 1.14; inclined plane 24° 6.4 → 6.0 %,
-    /// 26° 6.4 → 4.9 %, order 1.34 → 1.40; granular collapse a = 2 height 13.7 → 9.5 %; submerged
-    /// loose collapse front 5.5 → 2.2 %, t90 34 → 10 %, dense runout 21.6 → 19.8 % short; Bingham
-    /// order 0.88 → 0.87; jet scour depth 0.035 → 0.040 m. (In an earlier state, with Jacobi
-    /// sweeps or before the implicit viscous solve, 0.4 had cost the inclined plane its order.)
-    /// At 0.2 and 0.4 under the Jacobi sweeps, the hydrostatic tank's bottom pressure was 0.3 %
-    /// and 1.0 % low.
+    /// 1,028 to 1 s at l0 0.02 m), its front speed error at the finest quick spacing 0.9 → 1.8 %,
+    /// column height 1.25 → 1.39 %; Lobovsky sensor-1 mean after arrival (median of three)
+    /// 11.8 → 6.7 % off, its peak 217 → 75 % high, sensor-2 mean 8.8 → 17 % off; hydrostatic
+    /// bottom-pressure noise 0.39 → 0.35 % of ρgH, observed order 2.06 → 1.83; two-layer order
+    /// 1.39 → 1.14; inclined plane 24° 6.4 → 6.0 %, 26° 6.4 → 4.9 %, order 1.34 → 1.40; granular
+    /// collapse a = 2 height 13.7 → 9.5 %; submerged loose collapse front 5.5 → 2.2 %, t90 34 →
+    /// 10 %; dense runout 21.6 → 19.8 % short; Bingham order 0.88 → 0.87. It is not the default
+    /// because a μ(I) layer at rest then stands on the wrong pressure (silt-scene's
+    /// `rest_pressure` test, l0 5 mm): pressure over the weight above, row pair by row pair from
+    /// the bed up, 0.954 to 1.062 at 0.3, 0.926 to 1.099 at 0.4 (tolerance 7 %): the balanced
+    /// viscous splitting's error grows with the step. The dam break, water only, takes 0.4 in
+    /// its scene. (At 0.2 and 0.4 under the former Jacobi sweeps, the hydrostatic tank's bottom
+    /// pressure was 0.3 % and 1.0 % low.)
     #[serde(default = "default_flow_cfl")]
     pub flow_cfl: Real,
     /// Viscous number C_v in Δt ≤ C_v ρ l0² / η_max. Default 0.125.
@@ -51,7 +53,7 @@ fn default_cfl() -> Real {
     0.2
 }
 fn default_flow_cfl() -> Real {
-    0.4
+    0.3
 }
 fn default_viscous() -> Real {
     0.125

@@ -130,7 +130,8 @@ fn a_diverging_run_exits_3_and_keeps_the_last_good_state() {
     // A sound speed of 0.5 m/s with the CFL number at 1 lets the column collapse into itself.
     let text = dam_break()
         .replace("FromMaxSpeed(6.3)", "Given(0.5)")
-        .replace("    end_time: 1.0,", "    time_step: (cfl: 1.0),\n    end_time: 1.0,");
+        .replace("    time_step: (flow_cfl: 0.4),", "    time_step: (flow_cfl: 0.4, cfl: 1.0),");
+    assert!(text.contains("cfl: 1.0"), "the dam break's time_step line changed");
     let scene = write_scene(dir.path(), "unstable.ron", &text);
     let out_dir = dir.path().join("out");
     let out = silt(&["run", &scene, "--out", out_dir.to_str().unwrap(), "--spacing", "0.05", "-q"]);

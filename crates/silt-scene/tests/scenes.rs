@@ -131,9 +131,10 @@ fn switching_to_ppe_picks_its_gradient_and_leaves_out_artificial_viscosity() {
     }
     let e = with_viscosity.validate().unwrap_err();
     assert_eq!(e.field, "physics.artificial_viscosity.signal_speed", "{}", e.message);
-    // Δt capped by the flow CFL number on the expected flow speed, 6.3 m/s: 0.3 × 0.02 / 6.3.
+    // Δt capped by the scene's flow CFL number (0.4) on the expected flow speed, 6.3 m/s.
+    assert_eq!(ppe.time_step.flow_cfl, 0.4);
     let max_dt = ppe.time_step.max_dt.unwrap();
-    assert!((max_dt - 0.3 * 0.02 / 6.3).abs() < 1e-12, "{max_dt}");
+    assert!((max_dt - 0.4 * 0.02 / 6.3).abs() < 1e-12, "{max_dt}");
     ppe.validate().unwrap();
     // The λ-Laplacian system goes with the eq. 4 gradient.
     let mut laplacian = ppe.clone();
@@ -155,9 +156,17 @@ fn a_wc_scene_gives_the_parameters_it_runs_with_under_ppe() {
     };
     assert_eq!(p.source, Source::Mixed { density_weight: 0.05 });
     assert!(matches!(p.system, System::Consistent { iteration: ConsistentIteration::Proportioning, .. }));
-    // Without them, the defaults.
+    // The dam break's own: the default iteration to the peers' tolerance.
     let dam_break = load(&root().join("cases/dam_break.ron")).unwrap();
     let PressureScheme::Implicit(p) = dam_break.with_pressure_method(Method::Ppe).unwrap().pressure else {
+        panic!("switched to PPE")
+    };
+    let system =
+        System::Consistent { density_tolerance: 1e-4, max_iterations: 200, iteration: ConsistentIteration::Chebyshev };
+    assert_eq!(p, silt_pressure::PpeParams { system, ..Default::default() });
+    // Without them, the defaults.
+    let lobovsky = load(&root().join("cases/dam_break_lobovsky.ron")).unwrap();
+    let PressureScheme::Implicit(p) = lobovsky.with_pressure_method(Method::Ppe).unwrap().pressure else {
         panic!("switched to PPE")
     };
     assert_eq!(p, silt_pressure::PpeParams::default());
@@ -220,7 +229,9 @@ fn the_pore_pressure_module_is_listed_and_its_mistakes_are_named() {
 
 #[test]
 fn the_splitting_refuses_what_it_cannot_take_by_field() {
-    let text = dam_break_text();
+    // Without the dam break's own `ppe` line: each case below gives its own.
+    let own_ppe = dam_break_text().lines().find(|l| l.starts_with("    ppe: ")).map(|l| format!("{l}\n")).unwrap();
+    let text = dam_break_text().replace(&own_ppe, "");
     assert!(text.contains("    splitting: Incremental,"), "the dam break is incremental");
     let with = |splitting: &str, extra: &str| {
         text.replace("    splitting: Incremental,", &format!("    splitting: {splitting},\n{extra}"))

@@ -111,6 +111,7 @@ fn compare(root: &Path, sim_time: f64, spacings: Vec<f64>, methods: Vec<Method>)
         })
     };
     let mut rows = Vec::new();
+    let mut failed = Vec::new();
     for &spacing in &spacings {
         let arguments = [format!("{spacing}"), format!("{sim_time}")];
         eprintln!("peers: salva2d DFSPH, l0 = {spacing} m");
@@ -132,7 +133,15 @@ fn compare(root: &Path, sim_time: f64, spacings: Vec<f64>, methods: Vec<Method>)
         }
         for &method in &methods {
             eprintln!("peers: Silt {method}, l0 = {spacing} m, one thread");
-            rows.push(run_silt(root, method, spacing, sim_time)?);
+            // A Silt run that stops early is reported at the end; the rows measured so far
+            // (the peers' above all, minutes each) are still printed and written.
+            match run_silt(root, method, spacing, sim_time) {
+                Ok(row) => rows.push(row),
+                Err(e) => {
+                    eprintln!("peers: {e}");
+                    failed.push(e);
+                }
+            }
         }
     }
     print_table(&rows);
@@ -140,7 +149,7 @@ fn compare(root: &Path, sim_time: f64, spacings: Vec<f64>, methods: Vec<Method>)
     let path = root.join(PEERS_FILE);
     write_peers(&path, &peers)?;
     println!("peers' points of the accuracy–cost chart: {}", path.display());
-    Ok(())
+    if failed.is_empty() { Ok(()) } else { Err(failed.join("; ")) }
 }
 
 /// Builds the salva2d runner (its compile time is not counted) and returns its path.

@@ -271,9 +271,8 @@ impl Simulation {
     /// state at t = 0 once the particle set is final.
     fn settle_initial_state(&mut self) {
         self.reorder();
-        // A uniform disorder at the rest spacing puts π (r/l0)² − 1 others within r of a particle.
-        let radius_in_spacings = self.list.search_radius() / self.params.reference.particle_spacing;
-        self.list.reserve_pairs_per_row(std::f64::consts::PI * radius_in_spacings.powi(2) - 1.0);
+        let l0 = self.params.reference.particle_spacing;
+        self.list.reserve_pairs_per_row(silt_particles::disordered_pairs_per_row(self.list.search_radius(), l0));
         self.refresh_number_density();
         let stats = self.gather_stats_with(self.params.gravity);
         self.initial_mechanical_energy = stats.kinetic_energy + stats.potential_energy;

@@ -19,7 +19,7 @@ mod store;
 pub use decomposition::{DecompositionError, Slabs};
 pub use neighbours::{
     CellOrder, NeighbourList, NeighbourSearch, brute_force_neighbours, brute_force_neighbours_periodic_x,
-    reserve_with_slack,
+    disordered_pairs_per_row, reserve_for_rows, reserve_with_slack,
 };
 pub use store::{
     BodyId, Kind, NewParticle, ParticleId, Particles, PhaseId, RecordError, SnapshotMismatch, StepSnapshot,

@@ -84,12 +84,7 @@ impl NeighbourList {
     pub fn reserve_pairs_per_row(&mut self, pairs_per_row: Real) {
         let n = self.n_particles;
         for (b, block) in self.blocks.iter_mut().take(n.div_ceil(BLOCK)).enumerate() {
-            let rows = BLOCK.min(n - b * BLOCK);
-            let wanted = (rows as Real * pairs_per_row).ceil() as usize;
-            let target = wanted + wanted / 8;
-            if target > block.len() {
-                reserve_with_slack(block, target - block.len());
-            }
+            reserve_for_rows(block, BLOCK.min(n - b * BLOCK), pairs_per_row);
         }
     }
 
@@ -120,6 +115,24 @@ fn nearest_image(dx: Real, period: Real) -> Real {
 pub fn reserve_with_slack<T>(buffer: &mut Vec<T>, additional: usize) {
     if buffer.capacity() - buffer.len() < additional {
         buffer.reserve_exact(additional.max(buffer.len() / 8 + 64));
+    }
+}
+
+/// Pairs within `radius` of a particle among others disordered uniformly at the rest spacing,
+/// π (radius/spacing)² − 1: more than a lattice holds (12 against about 14.5 within 2.22
+/// spacings), the count a pair buffer is reserved for so that it need not grow, and allocate,
+/// once the flow has disordered the particles.
+pub fn disordered_pairs_per_row(radius: Real, spacing: Real) -> Real {
+    std::f64::consts::PI * (radius / spacing).powi(2) - 1.0
+}
+
+/// Makes room in `buffer` (of `rows` rows' pairs, from its current length) for `pairs_per_row`
+/// pairs per row on average and an eighth more, with [`reserve_with_slack`].
+pub fn reserve_for_rows<T>(buffer: &mut Vec<T>, rows: usize, pairs_per_row: Real) {
+    let wanted = (rows as Real * pairs_per_row).ceil() as usize;
+    let target = wanted + wanted / 8;
+    if target > buffer.len() {
+        reserve_with_slack(buffer, target - buffer.len());
     }
 }
 

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::{DIM_REAL, Real, Vec2};
 use silt_operators::{Weight, divergence};
-use silt_particles::{CellOrder, Kind, reserve_with_slack};
+use silt_particles::{CellOrder, Kind, disordered_pairs_per_row, reserve_for_rows, reserve_with_slack};
 use std::ops::Range;
 
 /// The linear solver of the pressure system.
@@ -583,11 +583,9 @@ impl MatrixFree {
         let r_e = s.weight.influence_radius();
         let w_inv = |k: usize| if input.kind[k] == Kind::Fluid { 1.0 / input.rest_density[k] } else { 0.0 };
         let near = 1.5 * s.reference.particle_spacing;
-        // A uniform disorder at the rest spacing puts π (r_e/l0)² − 1 others within r_e of a
-        // particle, more than the lattice the first solve sees: each block is sized for that
-        // (and an eighth more) from the start, so that it does not grow, and allocate, once the
-        // flow has disordered the particles.
-        let disordered_pairs_per_row = std::f64::consts::PI * (r_e / s.reference.particle_spacing).powi(2) - 1.0;
+        // Each block sized for the disordered count from the first solve (which sees a lattice),
+        // as the neighbour list is, so that it does not grow once the flow has disordered.
+        let pairs_per_row = disordered_pairs_per_row(r_e, s.reference.particle_spacing);
         self.prepared_rows = n;
         self.kappa = DIM_REAL / s.reference.s0;
         self.blocks[..n_blocks].par_iter_mut().zip(self.diag.par_chunks_mut(ROWS_PER_BLOCK)).enumerate().for_each(
@@ -595,8 +593,7 @@ impl MatrixFree {
                 block.start.clear();
                 block.movable.clear();
                 block.pairs.clear();
-                let wanted = (diag.len() as Real * disordered_pairs_per_row).ceil() as usize;
-                reserve_with_slack(&mut block.pairs, wanted + wanted / 8);
+                reserve_for_rows(&mut block.pairs, diag.len(), pairs_per_row);
                 for (k, d) in diag.iter_mut().enumerate() {
                     let i = b * ROWS_PER_BLOCK + k;
                     block.start.push(block.pairs.len() as u32);

@@ -379,35 +379,52 @@ impl NeighbourSearch {
                     let y_lo = cy.saturating_sub(1);
                     let y_hi = (cy + 1).min(grid.n_cells_y - 1);
                     let ny = grid.n_cells_y;
-                    let mut scan = |lo: usize, hi: usize| {
-                        for &j in &sorted[lo..hi] {
-                            if j as usize == i {
-                                continue;
-                            }
-                            let mut d = positions[j as usize] - xi;
-                            if grid.period_x > 0.0 {
-                                d.x = nearest_image(d.x, grid.period_x);
-                            }
-                            if d.x * d.x + d.y * d.y < r2 {
-                                reserve_with_slack(nbrs, 1);
-                                nbrs.push(j);
-                            }
-                        }
-                    };
-                    // Cells y_lo..=y_hi of one column are contiguous in the sorted order.
-                    let mut column = |column_x: usize| {
+                    // The candidates of each column: cells y_lo..=y_hi of one column are
+                    // contiguous in the sorted order.
+                    let range = |column_x: usize| {
                         let first = column_x * ny;
-                        scan(cell_start[first + y_lo] as usize, cell_start[first + y_hi + 1] as usize);
+                        &sorted[cell_start[first + y_lo] as usize..cell_start[first + y_hi + 1] as usize]
                     };
-                    if grid.period_x > 0.0 {
+                    let columns = if grid.period_x > 0.0 {
                         // Three distinct columns (the period spans at least three), wrapped.
                         let nx = grid.n_cells_x;
-                        for c in [(cx + nx - 1) % nx, cx, (cx + 1) % nx] {
-                            column(c);
-                        }
+                        [Some((cx + nx - 1) % nx), Some(cx), Some((cx + 1) % nx)]
                     } else {
-                        for c in cx.saturating_sub(1)..=(cx + 1).min(grid.n_cells_x - 1) {
-                            column(c);
+                        [cx.checked_sub(1), Some(cx), (cx + 1 < grid.n_cells_x).then_some(cx + 1)]
+                    };
+                    let candidates: usize = columns.iter().flatten().map(|&c| range(c).len()).sum();
+                    let period = grid.period_x;
+                    let separation = |j: u32| {
+                        let mut d = positions[j as usize] - xi;
+                        if period > 0.0 {
+                            d.x = nearest_image(d.x, period);
+                        }
+                        d
+                    };
+                    if candidates <= CANDIDATES_ON_STACK {
+                        // Every candidate is written and the count moves only for a neighbour:
+                        // no branch on the test, which a disordered flow makes unpredictable, and
+                        // one copy into the row.
+                        let mut found = [0u32; CANDIDATES_ON_STACK];
+                        let mut count = 0;
+                        for &c in columns.iter().flatten() {
+                            for &j in range(c) {
+                                let d = separation(j);
+                                found[count] = j;
+                                count += usize::from((d.x * d.x + d.y * d.y < r2) & (j as usize != i));
+                            }
+                        }
+                        reserve_with_slack(nbrs, count);
+                        nbrs.extend_from_slice(&found[..count]);
+                    } else {
+                        for &c in columns.iter().flatten() {
+                            for &j in range(c) {
+                                let d = separation(j);
+                                if j as usize != i && d.x * d.x + d.y * d.y < r2 {
+                                    reserve_with_slack(nbrs, 1);
+                                    nbrs.push(j);
+                                }
+                            }
                         }
                     }
                     offsets[k + 1] = nbrs.len() as u32;
@@ -422,6 +439,11 @@ impl NeighbourSearch {
         (self.cell_of.capacity() + self.cell_start.capacity() + self.sorted.capacity()) * u
     }
 }
+
+/// Candidates of one particle (the particles of its 3 × 3 cells) that the list's fill gathers on
+/// the stack; a particle with more (a very compressed or stacked region) takes the slower path.
+/// A disordered flow at rest spacing puts about 44 there (cells of 2.22 l0).
+const CANDIDATES_ON_STACK: usize = 128;
 
 /// The O(N²) reference search: for each `i`, every `j ≠ i` with `|x_j − x_i| < radius`, ascending.
 /// For tests only.
@@ -505,6 +527,23 @@ mod tests {
         search.build(&pts, &mut list);
         assert_eq!(sorted_rows(&list), brute_force_neighbours(&pts, radius));
         assert!(list.n_pairs() > 2000, "the cloud must actually have pairs");
+    }
+
+    #[test]
+    fn a_crowded_region_has_the_same_pairs_as_the_rest() {
+        // 400 particles inside one 0.07 m square (more candidates than the stack holds, the
+        // slower path) beside a sparse cloud (the stack's path); 4 of them exactly stacked.
+        let mut s = 17u64;
+        let mut pts: Vec<Vec2> = (0..400).map(|_| vec2(1.0 + 0.07 * lcg(&mut s), 1.0 + 0.07 * lcg(&mut s))).collect();
+        pts.extend((0..4).map(|_| vec2(0.5, 0.5)));
+        pts.extend((0..1500).map(|_| vec2(lcg(&mut s) * 3.0, lcg(&mut s) * 2.0)));
+        let radius = 0.11;
+        const { assert!(400 > CANDIDATES_ON_STACK, "the crowd must overflow the stack") };
+        let mut search = NeighbourSearch::new(vec2(0.0, 0.0), vec2(3.0, 2.0), radius);
+        let mut list = NeighbourList::new();
+        search.build(&pts, &mut list);
+        assert_eq!(sorted_rows(&list), brute_force_neighbours(&pts, radius));
+        assert!(list.of(0).len() >= 399, "a crowd particle sees the whole crowd");
     }
 
     #[test]

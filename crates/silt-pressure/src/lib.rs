@@ -10,7 +10,9 @@
 mod ppe;
 mod wc;
 
-pub use ppe::{Assembly, ConsistentIteration, LinearSolver, PpeParams, SemiImplicit, Source, System};
+pub use ppe::{
+    Assembly, ConsistentIteration, LinearSolver, PpeParams, SemiImplicit, Source, System, default_max_density_error,
+};
 pub use wc::{DERIVED_MACH, SoundSpeed, WallPressure, WcParams, WeaklyCompressible};
 
 use serde::{Deserialize, Serialize};

@@ -45,11 +45,19 @@ pub enum System {
     /// with `D = ∂n/∂x` and `κ Dᵀ p` the conservative gradient (κ = d/s0): the correction then
     /// removes the linearised density error exactly. Solved matrix-free by relaxed Jacobi with
     /// p ≥ 0 enforced in every sweep, until the mean density error left is below
-    /// `density_tolerance` (the scheme of IISPH, Ihmsen et al. 2014, written for MPS). The free
+    /// `density_tolerance` and no row's above `max_density_error` (the scheme of IISPH, Ihmsen et al. 2014, written for MPS). The free
     /// surface needs no Dirichlet set: p ≥ 0 takes care of it. Needs the `Conservative` gradient.
     Consistent {
         /// Mean |n − n0|/n0 to reach (1e-3 is usual).
         density_tolerance: Real,
+        /// Largest |n − n0|/n0 a row may keep (default 0.01), over the rows the mean counts:
+        /// a mean alone lets a few rows stay compressed by several percent. Measured on the dam
+        /// break (l0 0.02 m, flow CFL 0.4): at a mean of 1e-3 the largest row error after the
+        /// solve was 2 % (median over the steps) and up to 18 %, and a run diverged at 0.5 s on
+        /// a particle inside the column squeezed to n/n0 = 1.75; with this bound at 0.01 it
+        /// ran to its end, at 6.0 products per step against 4.1 (at 1e-4 and no bound, 9.7).
+        #[serde(default = "default_max_density_error")]
+        max_density_error: Real,
         /// Limit on the products with the system's matrix (sweeps or conjugate-gradient
         /// iterations); reaching it is not an error, the report says how far it got.
         max_iterations: usize,
@@ -132,7 +140,38 @@ impl Default for System {
     /// `Consistent` with a density tolerance of 1.5e-5 and at most 200 products, by the Chebyshev
     /// iteration: the form that is stable on the shipped cases.
     fn default() -> Self {
-        System::Consistent { density_tolerance: 1.5e-5, max_iterations: 200, iteration: ConsistentIteration::Chebyshev }
+        System::Consistent {
+            density_tolerance: 1.5e-5,
+            max_density_error: default_max_density_error(),
+            max_iterations: 200,
+            iteration: ConsistentIteration::Chebyshev,
+        }
+    }
+}
+
+/// The default bound on a row's density error left by the consistent solve, 1 %.
+pub fn default_max_density_error() -> Real {
+    0.01
+}
+
+/// When the consistent system's iteration stops: the mean density error left below `mean` and
+/// no row's above `max`.
+#[derive(Clone, Copy, Debug)]
+struct Stop {
+    mean: Real,
+    max: Real,
+    /// A summed |residual| times this is the mean density error.
+    to_mean: Real,
+    /// A row's |residual| times this is its density error.
+    to_row: Real,
+}
+
+impl Stop {
+    /// Whether the residuals summing to `sum`, whose largest is `largest()`, are small enough
+    /// (the largest is looked for only once the mean is met); returns the mean error too.
+    fn met(&self, sum: Real, largest: impl FnOnce() -> Real) -> (bool, Real) {
+        let error = sum * self.to_mean;
+        (error < self.mean && largest() * self.to_row <= self.max, error)
     }
 }
 
@@ -497,6 +536,10 @@ struct PairBlock {
     start: Vec<u32>,
     movable: Vec<u32>,
     pairs: Vec<Pair>,
+    /// Per row, Σ_j g over all its pairs (movable and dummy): what the row's own displacement
+    /// changes `n_k` by, so that a product reads only the movable pairs. Single precision, as
+    /// the pairs are.
+    g_sum: Vec<[f32; 2]>,
     /// A row's dummy pairs while its movable ones are gathered.
     dummies: Vec<Pair>,
 }
@@ -533,20 +576,40 @@ impl PairBlock {
         let (start, movable, end) = (self.start[k] as usize, self.movable[k] as usize, self.start[k + 1] as usize);
         (&self.pairs[start..movable], &self.pairs[movable..end])
     }
+
+    /// Row `k`'s movable pairs and the sum of all its pairs' g.
+    #[inline(always)]
+    fn movable_row(&self, k: usize) -> (&[Pair], Vec2) {
+        let (start, movable) = (self.start[k] as usize, self.movable[k] as usize);
+        let [x, y] = self.g_sum[k];
+        (&self.pairs[start..movable], Vec2::new(Real::from(x), Real::from(y)))
+    }
 }
 
-/// `D` applied to a displacement field at a row with these pairs and displacement `d_k`: the
-/// change of `n_k`. Dummies count here: their (zero) displacement still changes `n_k`.
+/// `Σ_j g_kj ⊙ field_j` over `pairs` (component by component), in two interleaved sums so that
+/// the additions do not wait on one another.
 #[inline(always)]
-fn pair_divergence(movable: &[Pair], dummies: &[Pair], d_k: Vec2, displacement: &[Vec2]) -> Real {
-    let mut product = 0.0;
-    for pair in movable {
-        product += pair.g().dot(&(d_k - displacement[pair.j as usize]));
+fn gathered(pairs: &[Pair], field: &[Vec2]) -> Vec2 {
+    let (mut even, mut odd) = (Vec2::zeros(), Vec2::zeros());
+    let mut twos = pairs.chunks_exact(2);
+    for two in &mut twos {
+        even += two[0].g().component_mul(&field[two[0].j as usize]);
+        odd += two[1].g().component_mul(&field[two[1].j as usize]);
     }
-    for pair in dummies {
-        product += pair.g().dot(&d_k);
+    for pair in twos.remainder() {
+        even += pair.g().component_mul(&field[pair.j as usize]);
     }
-    product
+    even + odd
+}
+
+/// `D` applied to a displacement field at a row with these movable pairs, the sum `g_sum` of
+/// all its pairs' g and displacement `d_k`: the change of `n_k`,
+/// `Σ_j g_kj · (d_k − d_j) = g_sum · d_k − Σ_movable g_kj · d_j`. Dummies count through
+/// `g_sum`: their (zero) displacement still changes `n_k`.
+#[inline(always)]
+fn pair_divergence(movable: &[Pair], g_sum: Vec2, d_k: Vec2, displacement: &[Vec2]) -> Real {
+    let gathered = gathered(movable, displacement);
+    g_sum.dot(&d_k) - (gathered.x + gathered.y)
 }
 
 impl MatrixFree {
@@ -592,6 +655,7 @@ impl MatrixFree {
             |(b, (block, diag))| {
                 block.start.clear();
                 block.movable.clear();
+                block.g_sum.clear();
                 block.pairs.clear();
                 reserve_for_rows(&mut block.pairs, diag.len(), pairs_per_row);
                 for (k, d) in diag.iter_mut().enumerate() {
@@ -601,6 +665,7 @@ impl MatrixFree {
                     // displacement, and no other row reads its pairs: none are cached.
                     if input.kind[i] == Kind::Dummy {
                         block.movable.push(block.pairs.len() as u32);
+                        block.g_sum.push([0.0; 2]);
                         *d = 0.0;
                         continue;
                     }
@@ -629,6 +694,8 @@ impl MatrixFree {
                         }
                     }
                     block.movable.push(block.pairs.len() as u32);
+                    let g_sum = block.dummies.iter().fold(self_term, |sum, pair| sum + pair.g());
+                    block.g_sum.push([g_sum.x as f32, g_sum.y as f32]);
                     reserve_with_slack(&mut block.pairs, block.dummies.len());
                     block.pairs.extend_from_slice(&block.dummies);
                     // A wall particle beside moving boundary particles (an inflow buffer sliding
@@ -655,11 +722,17 @@ impl MatrixFree {
                 return;
             }
             let v_i = v[i];
-            let mut f = Vec2::zeros();
-            for pair in movable {
-                f += pair.g() * (v_i + v[pair.j as usize]);
+            // Two interleaved sums, so that the additions do not wait on one another.
+            let (mut even, mut odd) = (Vec2::zeros(), Vec2::zeros());
+            let mut twos = movable.chunks_exact(2);
+            for two in &mut twos {
+                even += two[0].g() * (v_i + v[two[0].j as usize]);
+                odd += two[1].g() * (v_i + v[two[1].j as usize]);
             }
-            *out = f / input.rest_density[i];
+            for pair in twos.remainder() {
+                even += pair.g() * (v_i + v[pair.j as usize]);
+            }
+            *out = (even + odd) / input.rest_density[i];
         });
     }
 
@@ -688,8 +761,8 @@ impl MatrixFree {
     /// their (zero) displacement still changes `n_k`.
     #[inline]
     fn divergence_at(&self, k: usize, displacement: &[Vec2]) -> Real {
-        let (movable, dummies) = self.row(k);
-        pair_divergence(movable, dummies, displacement[k], displacement)
+        let (movable, g_sum) = self.blocks[k / ROWS_PER_BLOCK].movable_row(k % ROWS_PER_BLOCK);
+        pair_divergence(movable, g_sum, displacement[k], displacement)
     }
 
     /// Row `k` of `D` applied to a velocity field: the rate `ṅ_k` [1/s] at which the motion
@@ -705,8 +778,8 @@ impl MatrixFree {
     fn product(&mut self, input: &PressureInput<'_>, v: &[Real], rows: &[bool], out: &mut [Real]) {
         let mut displacement = std::mem::take(&mut self.displacement);
         self.displace(input, v, &mut displacement);
-        self.each_row(out, |k, movable, dummies, o| {
-            *o = if rows[k] { pair_divergence(movable, dummies, displacement[k], &displacement) } else { 0.0 };
+        self.each_row(out, |k, _, _, o| {
+            *o = if rows[k] { self.divergence_at(k, &displacement) } else { 0.0 };
         });
         self.displacement = displacement;
     }
@@ -728,8 +801,7 @@ const CHEBYSHEV_EIGENVALUE_RATIO: Real = 100.0;
 impl MatrixFree {
     /// The consistent system by projected Chebyshev iteration (see
     /// [`ConsistentIteration::Chebyshev`]) or, with `chebyshev` false, by relaxed Jacobi sweeps,
-    /// once set up; `to_error` turns a summed residual into a mean density error. Returns
-    /// (products with the matrix, mean density error).
+    /// once set up, until `stop` is met. Returns (products with the matrix, mean density error).
     ///
     /// The three-term recurrence of the Chebyshev iteration for the spectrum [a, b] of
     /// `M⁻¹A` (M the diagonal; Saad, Iterative Methods for Sparse Linear Systems, 2nd ed.,
@@ -741,9 +813,8 @@ impl MatrixFree {
         &mut self,
         input: &PressureInput<'_>,
         pressure: &mut [Real],
-        density_tolerance: Real,
+        stop: Stop,
         max_iterations: usize,
-        to_error: Real,
         rows: &mut Rows<'_, '_>,
         chebyshev: bool,
     ) -> (usize, Real) {
@@ -764,8 +835,10 @@ impl MatrixFree {
             rows.refresh(pressure);
             let sum = self.projected_step(input, pressure, &mut direction, keep, take, rows);
             products += 1;
-            error = sum * to_error;
-            if error < density_tolerance {
+            let row_error = &self.row_error;
+            let met;
+            (met, error) = stop.met(sum, || -rows.min(|k| -row_error[k]));
+            if met {
                 break;
             }
             if !chebyshev {
@@ -813,8 +886,8 @@ impl MatrixFree {
                         *d = 0.0;
                         continue;
                     }
-                    let (movable, dummies) = block.row(r);
-                    let residual = self.rhs[k] - pair_divergence(movable, dummies, displacement[k], &displacement);
+                    let (movable, g_sum) = block.movable_row(r);
+                    let residual = self.rhs[k] - pair_divergence(movable, g_sum, displacement[k], &displacement);
                     if *p > 0.0 || residual > 0.0 {
                         *error = residual.abs();
                     }
@@ -902,28 +975,30 @@ impl SemiImplicit {
         &mut self,
         input: &PressureInput<'_>,
         pressure: &mut [Real],
-        density_tolerance: Real,
+        (density_tolerance, max_density_error): (Real, Real),
         max_iterations: usize,
         iteration: ConsistentIteration,
         spread: Option<&mut dyn Spread>,
     ) -> (usize, Real) {
         let mut rows = Rows::new(input.order, spread);
         let (to_density, n_active) = self.set_up_consistent(input, pressure, &mut rows);
-        let to_error = to_density / n_active;
+        let stop = Stop {
+            mean: density_tolerance,
+            max: max_density_error,
+            to_mean: to_density / n_active,
+            to_row: to_density,
+        };
         let mf = &mut self.matrix_free;
         let (products, error) = match iteration {
             ConsistentIteration::ConjugateGradient => {
-                mf.conjugate_gradient(input, pressure, density_tolerance, max_iterations, to_error, &mut rows)
+                mf.conjugate_gradient(input, pressure, stop, max_iterations, &mut rows)
             }
-            ConsistentIteration::Proportioning => {
-                mf.proportioning(input, pressure, density_tolerance, max_iterations, to_error, &mut rows)
-            }
+            ConsistentIteration::Proportioning => mf.proportioning(input, pressure, stop, max_iterations, &mut rows),
             ConsistentIteration::Chebyshev | ConsistentIteration::Jacobi => mf.projected_iteration(
                 input,
                 pressure,
-                density_tolerance,
+                stop,
                 max_iterations,
-                to_error,
                 &mut rows,
                 iteration == ConsistentIteration::Chebyshev,
             ),
@@ -935,18 +1010,16 @@ impl SemiImplicit {
 
 impl MatrixFree {
     /// The consistent system by conjugate gradient on its active set (see
-    /// [`ConsistentIteration::ConjugateGradient`]), once set up; `to_error` turns a summed
-    /// residual into a mean density error. Returns (products with the matrix, mean density
-    /// error). Hand-written rather than faer's: the iteration runs on a set of rows that changes
+    /// [`ConsistentIteration::ConjugateGradient`]), once set up, until `stop` is met. Returns
+    /// (products with the matrix, mean density error). Hand-written rather than faer's: the iteration runs on a set of rows that changes
     /// between restarts, and stops on the density error of the complementarity problem
     /// (residuals where the fluid carries pressure or is still compressed), not on a residual norm.
     fn conjugate_gradient(
         &mut self,
         input: &PressureInput<'_>,
         pressure: &mut [Real],
-        density_tolerance: Real,
+        stop: Stop,
         max_iterations: usize,
-        to_error: Real,
         rows: &mut Rows<'_, '_>,
     ) -> (usize, Real) {
         let n = input.kind.len();
@@ -963,6 +1036,10 @@ impl MatrixFree {
         // (summed |r|, r·z) over the set.
         let measure = |rows: &mut Rows<'_, '_>, partial: &mut Vec<Real>, r: &[Real], z: &[Real], in_set: &[bool]| {
             rows.sums(partial, |k| if in_set[k] { [r[k].abs(), r[k] * z[k]] } else { [0.0; 2] })
+        };
+        // The largest |r| over the set.
+        let largest = |rows: &mut Rows<'_, '_>, r: &[Real], in_set: &[bool]| {
+            -rows.min(|k| if in_set[k] { -r[k].abs() } else { 0.0 })
         };
         while products < max_iterations {
             // The residual at the current pressure; the set is where the fluid carries pressure
@@ -984,8 +1061,9 @@ impl MatrixFree {
                 });
             self.active = active;
             let [sum, mut rz] = measure(rows, &mut partial, &r, &z, &in_set);
-            error = sum * to_error;
-            if error < density_tolerance {
+            let met;
+            (met, error) = stop.met(sum, || largest(rows, &r, &in_set));
+            if met {
                 break;
             }
             // Preconditioned conjugate gradient on the set, from the current pressure.
@@ -1012,8 +1090,9 @@ impl MatrixFree {
                         }
                     });
                 let [sum, rz_next] = measure(rows, &mut partial, &r, &z, &in_set);
-                error = sum * to_error;
-                if error < density_tolerance {
+                let met;
+                (met, error) = stop.met(sum, || largest(rows, &r, &in_set));
+                if met {
                     break;
                 }
                 let beta = rz_next / rz;
@@ -1080,9 +1159,9 @@ impl MatrixFree {
         self.active = active;
     }
 
-    /// The consistent system by MPRGP (see [`ConsistentIteration::Proportioning`]), once set up;
-    /// `to_error` turns a summed residual into a mean density error. Returns (products with the
-    /// matrix, mean density error).
+    /// The consistent system by MPRGP (see [`ConsistentIteration::Proportioning`]), once set up,
+    /// until `stop` is met (on the unscaled residual). Returns (products with the matrix, mean
+    /// density error).
     ///
     /// In the scaled unknowns y = S p the problem is: minimise ½ yᵀÃy − b̃ᵀy with y ≥ 0,
     /// Ã = S⁻¹AS⁻¹. The free gradient φ is g where y > 0; the chopped gradient β is min(g, 0)
@@ -1092,9 +1171,8 @@ impl MatrixFree {
         &mut self,
         input: &PressureInput<'_>,
         pressure: &mut [Real],
-        density_tolerance: Real,
+        stop: Stop,
         max_iterations: usize,
-        to_error: Real,
         rows: &mut Rows<'_, '_>,
     ) -> (usize, Real) {
         // Γ = 1 (Dostál's usual choice); the projected step ᾱ = 0.5 is the relaxation that
@@ -1139,8 +1217,12 @@ impl MatrixFree {
         };
         fill_free(&mut direction, &g, pressure, &self.scale);
         let error = loop {
-            let error = sum * to_error;
-            if error < density_tolerance || products >= max_iterations {
+            let (met, error) = stop.met(sum, || {
+                let scale = &self.scale;
+                let x = &*pressure;
+                -rows.min(|k| if scale[k] > 0.0 && (x[k] > 0.0 || g[k] < 0.0) { -scale[k] * g[k].abs() } else { 0.0 })
+            });
+            if met || products >= max_iterations {
                 break error;
             }
             if beta2 <= PROPORTION * PROPORTION * phi2 {
@@ -1249,9 +1331,17 @@ impl PressureSolver for SemiImplicit {
         spread: Option<&mut dyn Spread>,
     ) -> Result<PressureReport, PressureError> {
         self.matrix_free.prepared_rows = 0;
-        if let System::Consistent { density_tolerance, max_iterations, iteration } = self.params.system {
-            let (iterations, error) =
-                self.solve_consistent(input, pressure, density_tolerance, max_iterations, iteration, spread);
+        if let System::Consistent { density_tolerance, max_density_error, max_iterations, iteration } =
+            self.params.system
+        {
+            let (iterations, error) = self.solve_consistent(
+                input,
+                pressure,
+                (density_tolerance, max_density_error),
+                max_iterations,
+                iteration,
+                spread,
+            );
             if !error.is_finite() || pressure.iter().any(|p| !p.is_finite()) {
                 self.matrix_free.prepared_rows = 0;
                 return Err(PressureError::NotConverged(format!("consistent system: density error {error:.3e}")));
@@ -1386,6 +1476,7 @@ impl MatrixFree {
             .iter()
             .map(|b| {
                 (b.start.capacity() + b.movable.capacity()) * std::mem::size_of::<u32>()
+                    + b.g_sum.capacity() * std::mem::size_of::<[f32; 2]>()
                     + (b.pairs.capacity() + b.dummies.capacity()) * std::mem::size_of::<Pair>()
             })
             .sum();

@@ -5,7 +5,7 @@ use silt_operators::{Kernel, KernelWeight, Reference, Stencil, Weight, number_de
 use silt_particles::{Kind, NeighbourList, NeighbourSearch};
 use silt_pressure::{
     ConsistentIteration, LinearSolver, PpeParams, PressureInput, PressureSolver, SemiImplicit, SoundSpeed, Source,
-    System, WcParams, WeaklyCompressible,
+    System, WcParams, WeaklyCompressible, default_max_density_error,
 };
 
 const L0: Real = 0.01;
@@ -232,7 +232,12 @@ fn compressed_block(nx: usize, ny: usize, neutral: Real) -> (Setup, Vec<Real>) {
 /// A solver of the consistent system by `iteration` to `tolerance` (a generous iteration limit).
 fn consistent_solver(iteration: ConsistentIteration, tolerance: Real) -> SemiImplicit {
     SemiImplicit::new(PpeParams {
-        system: System::Consistent { density_tolerance: tolerance, max_iterations: 200_000, iteration },
+        system: System::Consistent {
+            density_tolerance: tolerance,
+            max_density_error: default_max_density_error(),
+            max_iterations: 200_000,
+            iteration,
+        },
         ..PpeParams::default()
     })
 }
@@ -350,6 +355,7 @@ fn mixed_source_by_cg(tolerance: Real) -> PpeParams {
     PpeParams {
         system: System::Consistent {
             density_tolerance: tolerance,
+            max_density_error: default_max_density_error(),
             max_iterations: 50000,
             iteration: ConsistentIteration::ConjugateGradient,
         },

@@ -1237,15 +1237,24 @@ fn check_ppe(p: &PpeParams, field: &str, splitting: silt_coupling::PressureSplit
             "the λ-Laplacian system has no incremental form: use the `Consistent` system or `splitting: Relaxed(alpha: 1.0)`",
         ));
     }
-    if let silt_pressure::System::Consistent { density_tolerance, max_iterations, .. } = p.system
-        && (!(density_tolerance > 0.0 && density_tolerance < 1.0) || max_iterations == 0)
-    {
-        out.push(Invalid::new(
-            format!("{field}.system"),
-            format!(
-                "the consistent system needs 0 < density_tolerance < 1 and max_iterations ≥ 1 (got {density_tolerance} and {max_iterations}); 1.5e-5 and 200 are the defaults"
-            ),
-        ));
+    if let silt_pressure::System::Consistent { density_tolerance, max_density_error, max_iterations, .. } = p.system {
+        if !(density_tolerance > 0.0 && density_tolerance < 1.0) || max_iterations == 0 {
+            out.push(Invalid::new(
+                format!("{field}.system"),
+                format!(
+                    "the consistent system needs 0 < density_tolerance < 1 and max_iterations ≥ 1 (got {density_tolerance} and {max_iterations}); 1.5e-5 and 200 are the defaults"
+                ),
+            ));
+        }
+        // NaN is refused too.
+        if max_density_error.is_nan() || max_density_error < density_tolerance {
+            out.push(Invalid::new(
+                format!("{field}.system.max_density_error"),
+                format!(
+                    "a row's largest density error cannot be below the mean's tolerance (got {max_density_error} against density_tolerance {density_tolerance}); 0.01 is the default"
+                ),
+            ));
+        }
     }
     if !(p.free_surface_threshold > 0.5 && p.free_surface_threshold < 1.0) {
         out.push(Invalid::new(

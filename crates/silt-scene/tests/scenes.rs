@@ -161,8 +161,12 @@ fn a_wc_scene_gives_the_parameters_it_runs_with_under_ppe() {
     let PressureScheme::Implicit(p) = dam_break.with_pressure_method(Method::Ppe).unwrap().pressure else {
         panic!("switched to PPE")
     };
-    let system =
-        System::Consistent { density_tolerance: 1e-4, max_iterations: 200, iteration: ConsistentIteration::Chebyshev };
+    let system = System::Consistent {
+        density_tolerance: 1e-3,
+        max_density_error: 0.01,
+        max_iterations: 200,
+        iteration: ConsistentIteration::Chebyshev,
+    };
     assert_eq!(p, silt_pressure::PpeParams { system, ..Default::default() });
     // Without them, the defaults.
     let lobovsky = load(&root().join("cases/dam_break_lobovsky.ron")).unwrap();
@@ -187,6 +191,12 @@ fn a_wc_scene_gives_the_parameters_it_runs_with_under_ppe() {
     );
     // Its values are checked as `pressure`'s are, under its own name.
     refused("density_tolerance: 1.0e-5", "density_tolerance: 0.0", "ppe.system", "0 < density_tolerance < 1");
+    refused(
+        "density_tolerance: 1.0e-5",
+        "density_tolerance: 1.0e-5, max_density_error: 1.0e-6",
+        "ppe.system.max_density_error",
+        "cannot be below the mean's tolerance",
+    );
 }
 
 #[test]

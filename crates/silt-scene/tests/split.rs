@@ -169,6 +169,7 @@ fn the_ppe_krylov_iterations_split_over_ranks_are_bit_identical() {
     let silt_pressure::PressureScheme::Implicit(params) = &mut dam_break.pressure else { panic!("a PPE scene") };
     params.system = silt_pressure::System::Consistent {
         density_tolerance: 1e-4,
+        max_density_error: silt_pressure::default_max_density_error(),
         max_iterations: 200,
         iteration: silt_pressure::ConsistentIteration::ConjugateGradient,
     };

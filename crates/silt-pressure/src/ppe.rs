@@ -45,8 +45,9 @@ pub enum System {
     /// with `D = ∂n/∂x` and `κ Dᵀ p` the conservative gradient (κ = d/s0): the correction then
     /// removes the linearised density error exactly. Solved matrix-free by relaxed Jacobi with
     /// p ≥ 0 enforced in every sweep, until the mean density error left is below
-    /// `density_tolerance` and no row's above `max_density_error` (the scheme of IISPH, Ihmsen et al. 2014, written for MPS). The free
-    /// surface needs no Dirichlet set: p ≥ 0 takes care of it. Needs the `Conservative` gradient.
+    /// `density_tolerance` and no row's is above `max_density_error` (the scheme of IISPH,
+    /// Ihmsen et al. 2014, written for MPS). The free surface needs no Dirichlet set: p ≥ 0
+    /// takes care of it. Needs the `Conservative` gradient.
     Consistent {
         /// Mean |n − n0|/n0 to reach (1e-3 is usual).
         density_tolerance: Real,

@@ -504,6 +504,11 @@ impl<'a, 's> Rows<'a, 's> {
         }
     }
 
+    /// `max_k term(k)` over the rows (−∞ for none).
+    fn max(&mut self, term: impl Fn(usize) -> Real + Sync) -> Real {
+        -self.min(|k| -term(k))
+    }
+
     /// On a split run, the halo copies' entries of `values` take their owners'.
     fn refresh(&mut self, values: &mut [Real]) {
         if let Some(spread) = self.spread.as_deref_mut() {
@@ -838,7 +843,7 @@ impl MatrixFree {
             products += 1;
             let row_error = &self.row_error;
             let met;
-            (met, error) = stop.met(sum, || -rows.min(|k| -row_error[k]));
+            (met, error) = stop.met(sum, || rows.max(|k| row_error[k]));
             if met {
                 break;
             }
@@ -1012,9 +1017,10 @@ impl SemiImplicit {
 impl MatrixFree {
     /// The consistent system by conjugate gradient on its active set (see
     /// [`ConsistentIteration::ConjugateGradient`]), once set up, until `stop` is met. Returns
-    /// (products with the matrix, mean density error). Hand-written rather than faer's: the iteration runs on a set of rows that changes
-    /// between restarts, and stops on the density error of the complementarity problem
-    /// (residuals where the fluid carries pressure or is still compressed), not on a residual norm.
+    /// (products with the matrix, mean density error). Hand-written rather than faer's: the
+    /// iteration runs on a set of rows that changes between restarts, and stops on the density
+    /// error of the complementarity problem (residuals where the fluid carries pressure or is
+    /// still compressed), not on a residual norm.
     fn conjugate_gradient(
         &mut self,
         input: &PressureInput<'_>,
@@ -1040,7 +1046,7 @@ impl MatrixFree {
         };
         // The largest |r| over the set.
         let largest = |rows: &mut Rows<'_, '_>, r: &[Real], in_set: &[bool]| {
-            -rows.min(|k| if in_set[k] { -r[k].abs() } else { 0.0 })
+            rows.max(|k| if in_set[k] { r[k].abs() } else { 0.0 })
         };
         while products < max_iterations {
             // The residual at the current pressure; the set is where the fluid carries pressure
@@ -1221,7 +1227,7 @@ impl MatrixFree {
             let (met, error) = stop.met(sum, || {
                 let scale = &self.scale;
                 let x = &*pressure;
-                -rows.min(|k| if scale[k] > 0.0 && (x[k] > 0.0 || g[k] < 0.0) { -scale[k] * g[k].abs() } else { 0.0 })
+                rows.max(|k| if scale[k] > 0.0 && (x[k] > 0.0 || g[k] < 0.0) { scale[k] * g[k].abs() } else { 0.0 })
             });
             if met || products >= max_iterations {
                 break error;

@@ -756,7 +756,7 @@ impl Simulation {
 
         // 4. Re-stencil at x*; 5. n* at x* (and the continuity equation's, when switched on).
         let rebuilt_at_prediction = self.restencil();
-        self.refresh_number_density();
+        self.refresh_predicted_number_density();
         self.evolve_number_density(dt);
 
         // 6. Pressure p^{k+1} from n*.

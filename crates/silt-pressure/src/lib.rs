@@ -63,6 +63,31 @@ impl PressureInput<'_> {
     pub fn prescribed_at(&self, i: usize) -> Option<Real> {
         self.prescribed.map(|p| p[i]).filter(|p| p.is_finite())
     }
+
+    /// The part of this input that does not depend on the number density.
+    pub fn geometry(&self) -> PredictedGeometry<'_> {
+        PredictedGeometry {
+            stencil: self.stencil,
+            velocity: self.velocity,
+            rest_density: self.rest_density,
+            kind: self.kind,
+        }
+    }
+}
+
+/// The predicted state before its number density is known: what a solver may read to take `n*`
+/// and its own pair geometry in one pass over the neighbours
+/// ([`PressureSolver::number_density_with_geometry`]).
+#[derive(Clone, Copy, Debug)]
+pub struct PredictedGeometry<'a> {
+    /// Neighbours, predicted positions `x*`, weight and `n0`, `λ`.
+    pub stencil: Stencil<'a, KernelWeight>,
+    /// Predicted velocity `u*` [m/s].
+    pub velocity: &'a [Vec2],
+    /// Rest density of each particle [kg/m³].
+    pub rest_density: &'a [Real],
+    /// Fluid, wall or dummy.
+    pub kind: &'a [Kind],
 }
 
 /// What one pressure solve reports (written to `diagnostics.csv`).
@@ -164,6 +189,17 @@ pub trait PressureSolver: Send {
     /// was) when the method keeps no such geometry, the default.
     fn gradient_at_solve(&self, fluid: &[bool], pressure: &[Real], out: &mut [Vec2]) -> bool {
         let _ = (fluid, pressure, out);
+        false
+    }
+
+    /// Writes the number density `n_i = Σ_{j≠i} w_ij` of every particle at `geometry`'s
+    /// positions, the sums of `silt_operators::number_density` in its order (the same bits),
+    /// while keeping the pair geometry that the next [`solve`](Self::solve) at these positions
+    /// needs, in the same pass over the neighbours; returns true. The next solve must be at these
+    /// positions, with this geometry's kinds, velocities and rest densities. False (and `out` as
+    /// it was) when the method keeps no pair geometry, the default: the caller takes `n` itself.
+    fn number_density_with_geometry(&mut self, geometry: &PredictedGeometry<'_>, out: &mut [Real]) -> bool {
+        let _ = (geometry, out);
         false
     }
 

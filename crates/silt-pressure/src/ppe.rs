@@ -1,8 +1,8 @@
 //! Semi-implicit pressure: a pressure Poisson equation solved with faer (METHOD.md §5).
 
 use crate::{
-    BufferPressure, CflSignal, DensityEvolution, Method, Policy, PressureError, PressureGradient, PressureInput,
-    PressureReport, PressureSolver, Spread,
+    BufferPressure, CflSignal, DensityEvolution, Method, Policy, PredictedGeometry, PressureError, PressureGradient,
+    PressureInput, PressureReport, PressureSolver, Spread,
 };
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::solvers::Solve;
@@ -571,11 +571,108 @@ struct MatrixFree {
     scale: Vec<Real>,
     /// Rows the pairs were cached for by the last solve (0: none, or the solve failed).
     prepared_rows: usize,
+    /// Where (the positions' address and length) the pairs were cached for the next solve, with
+    /// its n*: a solve at other positions prepares its own.
+    ahead: Option<(usize, usize)>,
     /// κ = d/s0 of the cached pairs: the conservative gradient is κ Σ_j g_ij (p_i + p_j).
     kappa: Real,
 }
 
 impl PairBlock {
+    /// Caches the pairs of the rows from `first` on (as many as `diag` has) and their Jacobi
+    /// diagonals (see `MatrixFree::prepare`); with `NUMBER_DENSITY`, also each row's
+    /// `Σ_j w_ij` in `number_density`.
+    #[inline(always)]
+    fn prepare<const NUMBER_DENSITY: bool>(
+        &mut self,
+        geometry: &PredictedGeometry<'_>,
+        first: usize,
+        diag: &mut [Real],
+        number_density: &mut [Real],
+        pairs_per_row: Real,
+    ) {
+        let s = &geometry.stencil;
+        let kind = geometry.kind;
+        let r_e = s.weight.influence_radius();
+        // The test of `Stencil::for_each_neighbour_within`, so that the pairs are the number
+        // density's.
+        let r_e2 = r_e * r_e;
+        let w_inv = |k: usize| if kind[k] == Kind::Fluid { 1.0 / geometry.rest_density[k] } else { 0.0 };
+        let near = 1.5 * s.reference.particle_spacing;
+        self.start.clear();
+        self.movable.clear();
+        self.g_sum.clear();
+        self.pairs.clear();
+        reserve_for_rows(&mut self.pairs, diag.len(), pairs_per_row);
+        for (k, d) in diag.iter_mut().enumerate() {
+            let i = first + k;
+            self.start.push(self.pairs.len() as u32);
+            let xi = s.positions[i];
+            // A dummy particle has no row (its pressure is not solved for) and no
+            // displacement, and no other row reads its pairs: none are cached.
+            if kind[i] == Kind::Dummy {
+                self.movable.push(self.pairs.len() as u32);
+                self.g_sum.push([0.0; 2]);
+                *d = 0.0;
+                if NUMBER_DENSITY {
+                    let mut n_i = 0.0;
+                    for &j in s.neighbours.of(i) {
+                        let x_ij = s.neighbours.separation(xi, s.positions[j as usize]);
+                        let r2 = x_ij.x * x_ij.x + x_ij.y * x_ij.y;
+                        if r2 < r_e2 && r2 > 0.0 {
+                            n_i += s.weight.weight(r2.sqrt());
+                        }
+                    }
+                    number_density[k] = n_i;
+                }
+                continue;
+            }
+            self.dummies.clear();
+            let (mut self_term, mut sum, mut n_i) = (Vec2::zeros(), 0.0, 0.0);
+            let (mut fluid_near, mut moving_boundary) = (false, false);
+            for &j in s.neighbours.of(i) {
+                let x_ij = s.neighbours.separation(xi, s.positions[j as usize]);
+                let r2 = x_ij.x * x_ij.x + x_ij.y * x_ij.y;
+                if r2 < r_e2 && r2 > 0.0 {
+                    let r = r2.sqrt();
+                    if NUMBER_DENSITY {
+                        n_i += s.weight.weight(r);
+                    }
+                    let kind_j = kind[j as usize];
+                    fluid_near |= kind_j == Kind::Fluid && r < near;
+                    moving_boundary |= kind_j != Kind::Fluid && geometry.velocity[j as usize] != Vec2::zeros();
+                    let g = x_ij * (-s.weight.derivative(r) / r);
+                    let pair = Pair { g: [g.x as f32, g.y as f32], j };
+                    if kind_j == Kind::Dummy {
+                        reserve_with_slack(&mut self.dummies, 1);
+                        self.dummies.push(pair);
+                    } else {
+                        reserve_with_slack(&mut self.pairs, 1);
+                        self.pairs.push(pair);
+                        self_term += g;
+                        sum += w_inv(j as usize) * g.norm_squared();
+                    }
+                }
+            }
+            if NUMBER_DENSITY {
+                number_density[k] = n_i;
+            }
+            self.movable.push(self.pairs.len() as u32);
+            let g_sum = self.dummies.iter().fold(self_term, |sum, pair| sum + pair.g());
+            self.g_sum.push([g_sum.x as f32, g_sum.y as f32]);
+            reserve_with_slack(&mut self.pairs, self.dummies.len());
+            self.pairs.extend_from_slice(&self.dummies);
+            // A wall particle beside moving boundary particles (an inflow buffer sliding
+            // along the bed, a moving gate) with no fluid particle within 1.5 l0: its n*
+            // changes with motion no pressure can undo, and the weak coupling of its row
+            // turned that into 12 kPa under our test channel's inlet within two steps.
+            // It gets no row (p = 0).
+            let weak = kind[i] == Kind::Wall && moving_boundary && !fluid_near;
+            *d = if weak { 0.0 } else { w_inv(i) * self_term.norm_squared() + sum };
+        }
+        self.start.push(self.pairs.len() as u32);
+    }
+
     /// Row `k` of the block's (movable, dummy) pairs.
     #[inline(always)]
     fn row(&self, k: usize) -> (&[Pair], &[Pair]) {
@@ -642,79 +739,36 @@ impl MatrixFree {
 
     /// Caches the pairs inside r_e and the Jacobi diagonal `W_i |Σ_j g_ij|² + Σ_j W_j |g_ij|²`
     /// (W = 1/ρ for fluid, 0 for boundaries; movable pairs only), in one pass over the
-    /// neighbours; rows without a movable neighbour are left out of the system.
-    fn prepare(&mut self, input: &PressureInput<'_>) {
-        let n = input.kind.len();
+    /// neighbours; rows without a movable neighbour get a zero diagonal (no row of the system;
+    /// see `mark_active`). With `number_density`, the same pass writes every particle's
+    /// `Σ_j w_ij` there, the sums of `silt_operators::number_density` in its order.
+    fn prepare(&mut self, geometry: &PredictedGeometry<'_>, number_density: Option<&mut [Real]>) {
+        let n = geometry.kind.len();
         let n_blocks = n.div_ceil(ROWS_PER_BLOCK);
         self.blocks.resize_with(n_blocks.max(self.blocks.len()), PairBlock::default);
         self.diag.resize(n, 0.0);
-        let s = &input.stencil;
-        let r_e = s.weight.influence_radius();
-        let w_inv = |k: usize| if input.kind[k] == Kind::Fluid { 1.0 / input.rest_density[k] } else { 0.0 };
-        let near = 1.5 * s.reference.particle_spacing;
         // Each block sized for the disordered count from the first solve (which sees a lattice),
         // as the neighbour list is, so that it does not grow once the flow has disordered.
-        let pairs_per_row = disordered_pairs_per_row(r_e, s.reference.particle_spacing);
+        let s = &geometry.stencil;
+        let pairs_per_row = disordered_pairs_per_row(s.weight.influence_radius(), s.reference.particle_spacing);
         self.prepared_rows = n;
         self.kappa = DIM_REAL / s.reference.s0;
-        self.blocks[..n_blocks].par_iter_mut().zip(self.diag.par_chunks_mut(ROWS_PER_BLOCK)).enumerate().for_each(
-            |(b, (block, diag))| {
-                block.start.clear();
-                block.movable.clear();
-                block.g_sum.clear();
-                block.pairs.clear();
-                reserve_for_rows(&mut block.pairs, diag.len(), pairs_per_row);
-                for (k, d) in diag.iter_mut().enumerate() {
-                    let i = b * ROWS_PER_BLOCK + k;
-                    block.start.push(block.pairs.len() as u32);
-                    // A dummy particle has no row (its pressure is not solved for) and no
-                    // displacement, and no other row reads its pairs: none are cached.
-                    if input.kind[i] == Kind::Dummy {
-                        block.movable.push(block.pairs.len() as u32);
-                        block.g_sum.push([0.0; 2]);
-                        *d = 0.0;
-                        continue;
-                    }
-                    block.dummies.clear();
-                    let xi = s.positions[i];
-                    let (mut self_term, mut sum) = (Vec2::zeros(), 0.0);
-                    let (mut fluid_near, mut moving_boundary) = (false, false);
-                    for &j in s.neighbours.of(i) {
-                        let x_ij = s.neighbours.separation(xi, s.positions[j as usize]);
-                        let r = x_ij.norm();
-                        if r > 0.0 && r < r_e {
-                            let kind_j = input.kind[j as usize];
-                            fluid_near |= kind_j == Kind::Fluid && r < near;
-                            moving_boundary |= kind_j != Kind::Fluid && input.velocity[j as usize] != Vec2::zeros();
-                            let g = x_ij * (-s.weight.derivative(r) / r);
-                            let pair = Pair { g: [g.x as f32, g.y as f32], j };
-                            if input.kind[j as usize] == Kind::Dummy {
-                                reserve_with_slack(&mut block.dummies, 1);
-                                block.dummies.push(pair);
-                            } else {
-                                reserve_with_slack(&mut block.pairs, 1);
-                                block.pairs.push(pair);
-                                self_term += g;
-                                sum += w_inv(j as usize) * g.norm_squared();
-                            }
-                        }
-                    }
-                    block.movable.push(block.pairs.len() as u32);
-                    let g_sum = block.dummies.iter().fold(self_term, |sum, pair| sum + pair.g());
-                    block.g_sum.push([g_sum.x as f32, g_sum.y as f32]);
-                    reserve_with_slack(&mut block.pairs, block.dummies.len());
-                    block.pairs.extend_from_slice(&block.dummies);
-                    // A wall particle beside moving boundary particles (an inflow buffer sliding
-                    // along the bed, a moving gate) with no fluid particle within 1.5 l0: its n*
-                    // changes with motion no pressure can undo, and the weak coupling of its row
-                    // turned that into 12 kPa under our test channel's inlet within two steps.
-                    // It gets no row (p = 0).
-                    let weak = input.kind[i] == Kind::Wall && moving_boundary && !fluid_near;
-                    *d = if weak { 0.0 } else { w_inv(i) * self_term.norm_squared() + sum };
-                }
-                block.start.push(block.pairs.len() as u32);
-            },
-        );
+        let blocks = self.blocks[..n_blocks].par_iter_mut().zip(self.diag.par_chunks_mut(ROWS_PER_BLOCK));
+        match number_density {
+            Some(out) => {
+                assert_eq!(out.len(), n, "one number density per particle");
+                blocks.zip(out.par_chunks_mut(ROWS_PER_BLOCK)).enumerate().for_each(|(b, ((block, diag), out))| {
+                    block.prepare::<true>(geometry, b * ROWS_PER_BLOCK, diag, out, pairs_per_row)
+                })
+            }
+            None => blocks.enumerate().for_each(|(b, (block, diag))| {
+                block.prepare::<false>(geometry, b * ROWS_PER_BLOCK, diag, &mut [], pairs_per_row)
+            }),
+        }
+    }
+
+    /// The rows of the system: a nonzero diagonal and no prescribed pressure.
+    fn mark_active(&mut self, input: &PressureInput<'_>) {
         self.active.clear();
         self.active.extend(self.diag.iter().enumerate().map(|(i, &d)| d > 0.0 && input.prescribed_at(i).is_none()));
     }
@@ -925,7 +979,14 @@ impl SemiImplicit {
         let dt = input.dt;
         let n = input.kind.len();
         let mf = &mut self.matrix_free;
-        mf.prepare(input);
+        // The pairs may have been cached with n* (`number_density_with_geometry`).
+        let positions = input.stencil.positions;
+        if std::mem::take(&mut mf.ahead) != Some((positions.as_ptr() as usize, positions.len()))
+            || mf.prepared_rows != n
+        {
+            mf.prepare(&input.geometry(), None);
+        }
+        mf.mark_active(input);
         let gamma = self.params.source_relaxation;
         // Density invariance asks the correction to bring n* back to n0, from half the last
         // pressure (IISPH's choice): more of it saves Jacobi sweeps on the dam break (0.8: 0.6
@@ -1337,7 +1398,9 @@ impl PressureSolver for SemiImplicit {
         pressure: &mut [Real],
         spread: Option<&mut dyn Spread>,
     ) -> Result<PressureReport, PressureError> {
-        self.matrix_free.prepared_rows = 0;
+        if self.matrix_free.ahead.is_none() {
+            self.matrix_free.prepared_rows = 0;
+        }
         if let System::Consistent { density_tolerance, max_density_error, max_iterations, iteration } =
             self.params.system
         {
@@ -1358,6 +1421,7 @@ impl PressureSolver for SemiImplicit {
                 input.kind.iter().zip(pressure.iter()).filter(|(k, p)| **k == Kind::Fluid && **p == 0.0).count();
             return Ok(PressureReport { iterations, relative_residual: error, n_free_surface });
         }
+        self.matrix_free.ahead = None;
         assert!(spread.is_none(), "the λ-Laplacian system is solved on one process only (`unsplittable`)");
         let n_free_surface = self.assembly.detect_free_surface(input, &self.params);
         self.assembly.assemble(input, &self.params, &mut self.divergence);
@@ -1436,6 +1500,18 @@ impl PressureSolver for SemiImplicit {
     fn gradient_at_solve(&self, fluid: &[bool], pressure: &[Real], out: &mut [Vec2]) -> bool {
         matches!(self.params.system, System::Consistent { .. })
             && self.matrix_free.conservative_gradient(fluid, pressure, out)
+    }
+
+    /// The consistent system caches its pairs with n* (what its set-up would do anyway, at the
+    /// cost of one more weight per pair); the λ-Laplacian system keeps none.
+    fn number_density_with_geometry(&mut self, geometry: &PredictedGeometry<'_>, out: &mut [Real]) -> bool {
+        if !matches!(self.params.system, System::Consistent { .. }) {
+            return false;
+        }
+        self.matrix_free.prepare(geometry, Some(out));
+        let positions = geometry.stencil.positions;
+        self.matrix_free.ahead = Some((positions.as_ptr() as usize, positions.len()));
+        true
     }
 
     /// The consistent system takes the applied gradient in its source; the λ-Laplacian one is

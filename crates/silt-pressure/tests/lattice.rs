@@ -556,3 +556,59 @@ fn the_gradient_from_the_solve_is_the_conservative_gradient_of_the_neighbour_lis
     laplacian.solve(&input, &mut p, None).unwrap();
     assert!(!laplacian.gradient_at_solve(&fluid, &p, &mut cached));
 }
+
+#[test]
+fn the_number_density_taken_with_the_pair_geometry_is_the_operators_and_the_solve_is_unchanged() {
+    // A block on its wall with every particle moved off the lattice (by up to 0.15 l0, a fixed
+    // pattern), so that the distances are not the lattice's few.
+    let (nx, ny) = (20, 14);
+    let mut s = block(nx, ny, 3);
+    for (k, x) in s.positions.iter_mut().enumerate() {
+        let phase = k as Real * 0.618_033_988_75;
+        *x += vec2((phase * 7.3).sin(), (phase * 3.1).cos()) * (0.15 * L0);
+    }
+    s.search.build(&s.positions, &mut s.list);
+    let count = s.positions.len();
+    let mut listed = vec![0.0; count];
+    number_density(&stencil(&s), &mut listed);
+    let velocity = vec![Vec2::zeros(); count];
+    let density = vec![1000.0; count];
+    // The plain solve: its own pairs.
+    let plain_input = input(&s, &listed, &velocity, &density, 1e-3);
+    let mut plain = vec![0.0; count];
+    consistent_solver(ConsistentIteration::Chebyshev, 1e-5).solve(&plain_input, &mut plain, None).unwrap();
+
+    let mut solver = consistent_solver(ConsistentIteration::Chebyshev, 1e-5);
+    let mut fused = vec![-1.0; count];
+    assert!(solver.number_density_with_geometry(&plain_input.geometry(), &mut fused));
+    let differing = listed.iter().zip(&fused).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+    assert_eq!(differing, 0, "n from the pair pass differs from the operator's at {differing} of {count} particles");
+    let mut p = vec![0.0; count];
+    solver.solve(&input(&s, &fused, &velocity, &density, 1e-3), &mut p, None).unwrap();
+    assert!(plain.iter().any(|&p| p > 0.0), "the disordered block carries pressure");
+    assert!(p.iter().zip(&plain).all(|(a, b)| a.to_bits() == b.to_bits()), "the solve from the kept pairs differs");
+
+    // Pairs kept for other positions are not used: a solve at a copy of the positions moved
+    // by a fraction of a spacing gets what a new solver gets there.
+    let mut moved = block(nx, ny, 3);
+    moved.positions = s.positions.iter().map(|x| x + vec2(0.0, 0.1 * L0 * (x.x / (nx as Real * L0)))).collect();
+    moved.search.build(&moved.positions, &mut moved.list);
+    let mut n_moved = vec![0.0; count];
+    number_density(&stencil(&moved), &mut n_moved);
+    assert!(solver.number_density_with_geometry(&plain_input.geometry(), &mut fused));
+    let moved_input = input(&moved, &n_moved, &velocity, &density, 1e-3);
+    let mut after_stale = vec![0.0; count];
+    solver.solve(&moved_input, &mut after_stale, None).unwrap();
+    let mut fresh = vec![0.0; count];
+    consistent_solver(ConsistentIteration::Chebyshev, 1e-5).solve(&moved_input, &mut fresh, None).unwrap();
+    assert!(
+        after_stale.iter().zip(&fresh).all(|(a, b)| a.to_bits() == b.to_bits()),
+        "a solve used pairs of other positions"
+    );
+
+    // The λ-Laplacian system keeps no pair geometry: the caller takes n.
+    let mut laplacian = SemiImplicit::new(PpeParams { system: System::Laplacian, ..PpeParams::default() });
+    let mut untouched = vec![-1.0; count];
+    assert!(!laplacian.number_density_with_geometry(&plain_input.geometry(), &mut untouched));
+    assert!(untouched.iter().all(|&n| n == -1.0));
+}

@@ -17,7 +17,9 @@ use silt_operators::{
     viscous_minus_pressure_gradient, viscous_term_weighted,
 };
 use silt_particles::{Kind, Particles};
-use silt_pressure::{BufferPressure, DensityEvolution, Policy, PressureGradient, PressureInput, PressureReport};
+use silt_pressure::{
+    BufferPressure, DensityEvolution, Policy, PredictedGeometry, PressureGradient, PressureInput, PressureReport,
+};
 use silt_rheology::{Rheology, Smagorinsky};
 
 /// The optional physics of a run, each a stage of the step; `None` where the scene left it off.
@@ -1018,6 +1020,30 @@ impl Simulation {
         let mut n = std::mem::take(&mut self.particles.number_density);
         number_density(&self.stencil(), &mut n);
         self.particles.number_density = n;
+    }
+
+    /// Stage 5, n* at x*: the pressure solver's pair geometry for the coming solve in the same
+    /// pass over the neighbours when it keeps one (the same n bits as `refresh_number_density`),
+    /// that pass alone otherwise.
+    pub(super) fn refresh_predicted_number_density(&mut self) {
+        let mut n = std::mem::take(&mut self.particles.number_density);
+        n.resize(self.particles.len(), 0.0);
+        let geometry = PredictedGeometry {
+            stencil: Stencil {
+                neighbours: &self.list,
+                positions: &self.particles.position,
+                weight: self.weight,
+                reference: self.params.reference,
+            },
+            velocity: &self.particles.velocity,
+            rest_density: &self.particles.density,
+            kind: &self.particles.kind,
+        };
+        let fused = self.pressure.number_density_with_geometry(&geometry, &mut n);
+        self.particles.number_density = n;
+        if !fused {
+            self.refresh_number_density();
+        }
     }
 
     /// Stage 5, the continuity equation (when the pressure policy asks for it): each fluid

@@ -407,11 +407,17 @@ impl NeighbourSearch {
                         // one copy into the row.
                         let mut found = [0u32; CANDIDATES_ON_STACK];
                         let mut count = 0;
+                        // Copies in registers: the stores to `found` would otherwise have them
+                        // reloaded for every candidate.
+                        let (r2, own, xi) = (r2, i as u32, xi);
                         for &c in columns.iter().flatten() {
                             for &j in range(c) {
-                                let d = separation(j);
+                                let mut d = positions[j as usize] - xi;
+                                if period > 0.0 {
+                                    d.x = nearest_image(d.x, period);
+                                }
                                 found[count] = j;
-                                count += usize::from((d.x * d.x + d.y * d.y < r2) & (j as usize != i));
+                                count += usize::from((d.x * d.x + d.y * d.y < r2) & (j != own));
                             }
                         }
                         reserve_with_slack(nbrs, count);

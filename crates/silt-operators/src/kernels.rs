@@ -19,6 +19,13 @@ pub trait Weight: Copy + Send + Sync + Debug {
         let _ = inverse_square;
         (self.weight(distance), self.derivative(distance) / distance)
     }
+    /// `(w(r), w'(r)/r)` with `w` to the bit [`weight`](Self::weight)'s, in as few divisions as
+    /// the kernel allows (a loop that sums `w` where another sums it through `weight` keeps
+    /// their bits; the slope is to round-off).
+    #[inline]
+    fn weight_and_slope_at(&self, distance: Real) -> (Real, Real) {
+        (self.weight(distance), self.derivative(distance) / distance)
+    }
 }
 
 /// The classic MPS weight `w(r) = r_e/r − 1` for `0 < r < r_e`.
@@ -50,6 +57,18 @@ impl Weight for Koshizuka1996 {
         if r < self.influence_radius {
             let inverse = r * inverse_square;
             (self.influence_radius * inverse - 1.0, -self.influence_radius * inverse * inverse_square)
+        } else {
+            (0.0, 0.0)
+        }
+    }
+    /// One division: with `q = r_e/r`, `w = q − 1` and `w'/r = −r_e/r³ = −q³/r_e²` (the
+    /// reciprocal of `r_e²` is the same for every pair of a loop).
+    #[inline]
+    fn weight_and_slope_at(&self, r: Real) -> (Real, Real) {
+        if r < self.influence_radius {
+            let q = self.influence_radius / r;
+            let inverse_radius_squared = 1.0 / (self.influence_radius * self.influence_radius);
+            (q - 1.0, -(q * q * q) * inverse_radius_squared)
         } else {
             (0.0, 0.0)
         }
@@ -155,6 +174,13 @@ impl Weight for KernelWeight {
             KernelWeight::Wendland1995(w) => w.weight_and_slope(r, inverse_square),
         }
     }
+    #[inline]
+    fn weight_and_slope_at(&self, r: Real) -> (Real, Real) {
+        match self {
+            KernelWeight::Koshizuka1996(w) => w.weight_and_slope_at(r),
+            KernelWeight::Wendland1995(w) => w.weight_and_slope_at(r),
+        }
+    }
 }
 
 /// Constants of the MPS operators for one kernel and lattice spacing (METHOD.md §2), computed on a
@@ -222,6 +248,14 @@ mod tests {
             assert!((slope - exact_slope).abs() <= 1e-14 * exact_slope.abs(), "w'/r at {r}: {slope} vs {exact_slope}");
         }
         assert_eq!(w.weight_and_slope(r_e, 1.0 / (r_e * r_e)), (0.0, 0.0));
+        for k in 1..100 {
+            let r = r_e * k as Real / 100.0;
+            let (value, slope) = w.weight_and_slope_at(r);
+            let exact_slope = w.derivative(r) / r;
+            assert_eq!(value.to_bits(), w.weight(r).to_bits(), "w({r}) from weight_and_slope_at");
+            assert!((slope - exact_slope).abs() <= 1e-14 * exact_slope.abs(), "w'/r at {r}: {slope} vs {exact_slope}");
+        }
+        assert_eq!(w.weight_and_slope_at(r_e), (0.0, 0.0));
         // n0 and λ against an independent sum over a larger window.
         let l0 = 0.01;
         let reference = Reference::from_lattice(&w, l0);

@@ -70,6 +70,7 @@ impl PressureInput<'_> {
             stencil: self.stencil,
             velocity: self.velocity,
             rest_density: self.rest_density,
+            uniform_density: self.uniform_density,
             kind: self.kind,
         }
     }
@@ -86,6 +87,9 @@ pub struct PredictedGeometry<'a> {
     pub velocity: &'a [Vec2],
     /// Rest density of each particle [kg/m³].
     pub rest_density: &'a [Real],
+    /// `Some(ρ)` when every fluid and wall particle has rest density ρ (see
+    /// [`PressureInput::uniform_density`]).
+    pub uniform_density: Option<Real>,
     /// Fluid, wall or dummy.
     pub kind: &'a [Kind],
 }

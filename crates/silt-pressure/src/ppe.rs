@@ -13,7 +13,7 @@ use faer::{Par, Side};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::{DIM_REAL, Real, Vec2};
-use silt_operators::{Weight, divergence};
+use silt_operators::{KernelWeight, Weight, divergence};
 use silt_particles::{CellOrder, Kind, disordered_pairs_per_row, reserve_for_rows, reserve_with_slack};
 use std::ops::Range;
 
@@ -583,9 +583,10 @@ impl PairBlock {
     /// diagonals (see `MatrixFree::prepare`); with `NUMBER_DENSITY`, also each row's
     /// `Σ_j w_ij` in `number_density`.
     #[inline(always)]
-    fn prepare<const NUMBER_DENSITY: bool>(
+    fn prepare<W: Weight, const NUMBER_DENSITY: bool>(
         &mut self,
         geometry: &PredictedGeometry<'_>,
+        weight: W,
         first: usize,
         diag: &mut [Real],
         number_density: &mut [Real],
@@ -593,11 +594,17 @@ impl PairBlock {
     ) {
         let s = &geometry.stencil;
         let kind = geometry.kind;
-        let r_e = s.weight.influence_radius();
+        let r_e = weight.influence_radius();
         // The test of `Stencil::for_each_neighbour_within`, so that the pairs are the number
         // density's.
         let r_e2 = r_e * r_e;
-        let w_inv = |k: usize| if kind[k] == Kind::Fluid { 1.0 / geometry.rest_density[k] } else { 0.0 };
+        // One density: its inverse once, not a division per pair (the same bits).
+        let uniform_inverse = geometry.uniform_density.map(|rho| 1.0 / rho);
+        let w_inv = |k: usize| match (kind[k], uniform_inverse) {
+            (Kind::Fluid, Some(inverse)) => inverse,
+            (Kind::Fluid, None) => 1.0 / geometry.rest_density[k],
+            _ => 0.0,
+        };
         let near = 1.5 * s.reference.particle_spacing;
         self.start.clear();
         self.movable.clear();
@@ -620,7 +627,7 @@ impl PairBlock {
                         let x_ij = s.neighbours.separation(xi, s.positions[j as usize]);
                         let r2 = x_ij.x * x_ij.x + x_ij.y * x_ij.y;
                         if r2 < r_e2 && r2 > 0.0 {
-                            n_i += s.weight.weight(r2.sqrt());
+                            n_i += weight.weight(r2.sqrt());
                         }
                     }
                     number_density[k] = n_i;
@@ -635,13 +642,14 @@ impl PairBlock {
                 let r2 = x_ij.x * x_ij.x + x_ij.y * x_ij.y;
                 if r2 < r_e2 && r2 > 0.0 {
                     let r = r2.sqrt();
+                    let (w, slope) = weight.weight_and_slope_at(r);
                     if NUMBER_DENSITY {
-                        n_i += s.weight.weight(r);
+                        n_i += w;
                     }
                     let kind_j = kind[j as usize];
                     fluid_near |= kind_j == Kind::Fluid && r < near;
                     moving_boundary |= kind_j != Kind::Fluid && geometry.velocity[j as usize] != Vec2::zeros();
-                    let g = x_ij * (-s.weight.derivative(r) / r);
+                    let g = x_ij * -slope;
                     let pair = Pair { g: [g.x as f32, g.y as f32], j };
                     if kind_j == Kind::Dummy {
                         reserve_with_slack(&mut self.dummies, 1);
@@ -753,16 +761,33 @@ impl MatrixFree {
         let pairs_per_row = disordered_pairs_per_row(s.weight.influence_radius(), s.reference.particle_spacing);
         self.prepared_rows = n;
         self.kappa = DIM_REAL / s.reference.s0;
+        // The kernel chosen once, not per pair: its radius and constants stay in registers.
+        match s.weight {
+            KernelWeight::Koshizuka1996(weight) => self.prepare_blocks(geometry, weight, number_density, pairs_per_row),
+            KernelWeight::Wendland1995(weight) => self.prepare_blocks(geometry, weight, number_density, pairs_per_row),
+        }
+    }
+
+    /// `prepare`'s blocks with the kernel `weight`.
+    fn prepare_blocks<W: Weight>(
+        &mut self,
+        geometry: &PredictedGeometry<'_>,
+        weight: W,
+        number_density: Option<&mut [Real]>,
+        pairs_per_row: Real,
+    ) {
+        let n = geometry.kind.len();
+        let n_blocks = n.div_ceil(ROWS_PER_BLOCK);
         let blocks = self.blocks[..n_blocks].par_iter_mut().zip(self.diag.par_chunks_mut(ROWS_PER_BLOCK));
         match number_density {
             Some(out) => {
                 assert_eq!(out.len(), n, "one number density per particle");
                 blocks.zip(out.par_chunks_mut(ROWS_PER_BLOCK)).enumerate().for_each(|(b, ((block, diag), out))| {
-                    block.prepare::<true>(geometry, b * ROWS_PER_BLOCK, diag, out, pairs_per_row)
+                    block.prepare::<W, true>(geometry, weight, b * ROWS_PER_BLOCK, diag, out, pairs_per_row)
                 })
             }
             None => blocks.enumerate().for_each(|(b, (block, diag))| {
-                block.prepare::<false>(geometry, b * ROWS_PER_BLOCK, diag, &mut [], pairs_per_row)
+                block.prepare::<W, false>(geometry, weight, b * ROWS_PER_BLOCK, diag, &mut [], pairs_per_row)
             }),
         }
     }

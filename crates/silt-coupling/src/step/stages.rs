@@ -709,6 +709,7 @@ impl Simulation {
     /// says), then the solver computes `p^{k+1}` from `n*`.
     pub(super) fn solve_pressure(&mut self, dt: Real, gravity: Vec2) -> Result<PressureReport, Divergence> {
         let policy: BufferPressure = self.pressure.policy().buffer_pressure;
+        let uniform_density = self.uniform_density();
         let prescribed = self.open.buffer_pressure(&self.particles, policy, &self.params.reference, gravity);
         let mut pressure = std::mem::take(&mut self.particles.pressure);
         let input = PressureInput {
@@ -729,13 +730,7 @@ impl Simulation {
             kind: &self.particles.kind,
             dt,
             gravity,
-            // Walls take the first phase's density, so one density over the phases is one over
-            // every particle.
-            uniform_density: self
-                .phases
-                .iter()
-                .all(|ph| ph.rest_density == self.phases[0].rest_density)
-                .then(|| self.phases[0].rest_density),
+            uniform_density,
             prescribed,
             applied_gradient: (self.params.splitting == PressureSplitting::Incremental)
                 .then_some(self.scratch.gradient.as_slice()),
@@ -1022,6 +1017,13 @@ impl Simulation {
         self.particles.number_density = n;
     }
 
+    /// The rest density of every fluid and wall particle when the phases have one. Walls take
+    /// the first phase's density, so one density over the phases is one over every particle.
+    fn uniform_density(&self) -> Option<Real> {
+        let first = self.phases[0].rest_density;
+        self.phases.iter().all(|phase| phase.rest_density == first).then_some(first)
+    }
+
     /// Stage 5, n* at x*: the pressure solver's pair geometry for the coming solve in the same
     /// pass over the neighbours when it keeps one (the same n bits as `refresh_number_density`),
     /// that pass alone otherwise.
@@ -1037,6 +1039,7 @@ impl Simulation {
             },
             velocity: &self.particles.velocity,
             rest_density: &self.particles.density,
+            uniform_density: self.uniform_density(),
             kind: &self.particles.kind,
         };
         let fused = self.pressure.number_density_with_geometry(&geometry, &mut n);

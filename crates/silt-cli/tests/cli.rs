@@ -144,6 +144,24 @@ fn a_diverging_run_exits_3_and_keeps_the_last_good_state() {
     assert_eq!(summary["status"], "diverged");
     assert!(summary["diagnosis"]["step"].as_u64().is_some());
     assert!(!stderr.contains("panicked"));
+    // Each failing step was taken again with half its time step (three times at most) before
+    // the run stopped; some passed so, and the run got further than with none taken again.
+    assert!(stderr.contains("also with the time step halved 3 times"), "{stderr}");
+    let halved = summary["steps_halved"].as_u64().unwrap();
+    assert!(halved >= 1, "no step passed at a halved time step");
+    let reached = summary["simulated_time"].as_f64().unwrap();
+    let once = text.replace("cfl: 1.0),", "cfl: 1.0),\n    health: (max_step_halvings: 0),");
+    let scene = write_scene(dir.path(), "unstable_once.ron", &once);
+    let out_dir = dir.path().join("once");
+    let out = silt(&["run", &scene, "--out", out_dir.to_str().unwrap(), "--spacing", "0.05", "-q"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(!stderr.contains("halved"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["steps_halved"], 0);
+    let stopped = summary["simulated_time"].as_f64().unwrap();
+    assert!(stopped < reached, "without halving the run stopped at {stopped} s, with it at {reached} s");
 }
 
 #[test]

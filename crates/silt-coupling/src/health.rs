@@ -24,6 +24,12 @@ pub struct HealthLimits {
     /// for has gone. Default 0.01.
     #[serde(default = "default_max_lost_fraction")]
     pub max_lost_fraction: Real,
+    /// How many times a step that fails with a symptom of too long a step (particles
+    /// overlapping past `max_density_ratio`, fluid through a wall, a value not finite, a
+    /// pressure solve that fails) is taken again from its start with half the time step, before
+    /// the run stops with the diagnosis. Default 3 (down to an eighth); 0 stops at once.
+    #[serde(default = "default_max_step_halvings")]
+    pub max_step_halvings: u32,
 }
 
 fn default_max_density_ratio() -> Real {
@@ -35,6 +41,9 @@ fn default_energy_factor() -> Real {
 fn default_max_lost_fraction() -> Real {
     0.01
 }
+fn default_max_step_halvings() -> u32 {
+    3
+}
 
 impl Default for HealthLimits {
     fn default() -> Self {
@@ -42,6 +51,7 @@ impl Default for HealthLimits {
             max_density_ratio: default_max_density_ratio(),
             max_energy_factor: default_energy_factor(),
             max_lost_fraction: default_max_lost_fraction(),
+            max_step_halvings: default_max_step_halvings(),
         }
     }
 }
@@ -62,6 +72,22 @@ pub enum DivergenceReason {
     EnergyGrowth,
     /// The pressure solver failed.
     PressureSolve(String),
+}
+
+impl DivergenceReason {
+    /// Whether a shorter step may avoid this: particles overlapping, fluid through a wall, a
+    /// value not finite or a failed pressure solve come from one step moving particles too far
+    /// for its linearisation (the impact of a fast front on a wall); energy growth and fluid
+    /// lost through open sides build up over many steps.
+    pub fn may_pass_with_a_shorter_step(&self) -> bool {
+        matches!(
+            self,
+            DivergenceReason::Compressed
+                | DivergenceReason::LeftDomain
+                | DivergenceReason::NotFinite
+                | DivergenceReason::PressureSolve(_)
+        )
+    }
 }
 
 /// A diagnosis: which step, when, what, and the worst particle.

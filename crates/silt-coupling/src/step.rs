@@ -35,6 +35,9 @@ pub struct StepReport {
     pub pressure: PressureReport,
     /// Whether the neighbour list had to be rebuilt at x* (displacement beyond the skin).
     pub rebuilt_at_prediction: bool,
+    /// How many times the step was halved before it passed (`HealthLimits::max_step_halvings`):
+    /// `dt` is then the time step of the first limits over 2^halvings.
+    pub halvings: u32,
     /// Conjugate-gradient iterations of the implicit viscous solve (0 when explicit).
     pub viscous_iterations: usize,
     /// Largest particle shift of the step [m] (0 without shifting).
@@ -695,8 +698,10 @@ impl Simulation {
     }
 
     /// Advances one step. On failure the state is put back to the last good one (that of the
-    /// step's start, after its particle-set changes: the same instant) and the diagnosis
-    /// returned.
+    /// step's start, after its particle-set changes: the same instant); a failure that a shorter
+    /// step may avoid ([`DivergenceReason::may_pass_with_a_shorter_step`]) takes the step again
+    /// with half the time step, up to `health.max_step_halvings` times
+    /// ([`StepReport::halvings`]), and otherwise the diagnosis is returned.
     pub fn step(&mut self) -> Result<&StepReport, Divergence> {
         let (time, step) = (self.time, self.step);
         // 1. Prepare (gates, open boundaries, locality) and 2. neighbours at x^k: every change
@@ -704,43 +709,59 @@ impl Simulation {
         // columns the rest of the step changes (`StepSnapshot`). A failed step goes back to
         // the state after it, the same instant t.
         self.prepare(time);
-        self.last_good.capture(&self.particles);
-        self.open.begin_step();
-        match self.advance() {
-            Ok(report) => {
-                self.last_report = report;
-                Ok(&self.last_report)
-            }
-            Err(mut d) => {
-                // Point the diagnosis at the failing state, then restore the last good one.
-                if let (Some(id), None) = (d.particle, d.position)
-                    && let Some(i) = self.particles.id.iter().position(|&x| x == id)
-                {
-                    d.position = Some((self.particles.position[i].x, self.particles.position[i].y));
+        let (mut halvings, periodic_work) = (0, self.periodic_work);
+        loop {
+            self.last_good.capture(&self.particles);
+            self.open.begin_step();
+            let mut d = match self.advance(halvings) {
+                Ok(report) => {
+                    self.last_report = report;
+                    return Ok(&self.last_report);
                 }
-                self.last_good
-                    .restore(&mut self.particles)
-                    .expect("a step changes its particle set only before the snapshot");
-                // The list (and the positions it was built at) may have been rebuilt for a
-                // changed particle set: rebuild it for the restored one, so that the state
-                // saved at a divergence is consistent. A split run deals its restored
-                // particles out again (the halo lists were those of the failed step's store).
-                self.open.rollback();
-                if self.split.is_some() {
-                    self.repartition(true);
-                } else {
-                    self.build_neighbours();
-                }
-                self.time = time;
-                self.step = step;
-                Err(d)
+                Err(d) => d,
+            };
+            self.roll_back(&mut d, time, step, periodic_work);
+            // On a split run every process has the same diagnosis (the health check agrees),
+            // so all take the step again, or none.
+            if halvings < self.params.health.max_step_halvings && d.reason.may_pass_with_a_shorter_step() {
+                halvings += 1;
+                continue;
             }
+            if halvings > 0 {
+                d.detail
+                    .push_str(&format!(" (also with the time step halved {halvings} times: health.max_step_halvings)"));
+            }
+            return Err(d);
         }
     }
 
+    /// Puts a failed step's state back to its start (the last good state) and points the
+    /// diagnosis at the failing state's worst particle.
+    fn roll_back(&mut self, d: &mut Divergence, time: Real, step: u64, periodic_work: Real) {
+        if let (Some(id), None) = (d.particle, d.position)
+            && let Some(i) = self.particles.id.iter().position(|&x| x == id)
+        {
+            d.position = Some((self.particles.position[i].x, self.particles.position[i].y));
+        }
+        self.last_good.restore(&mut self.particles).expect("a step changes its particle set only before the snapshot");
+        // The list (and the positions it was built at) may have been rebuilt for a changed
+        // particle set: rebuild it for the restored one, so that the state saved at a divergence
+        // is consistent. A split run deals its restored particles out again (the halo lists were
+        // those of the failed step's store).
+        self.open.rollback();
+        if self.split.is_some() {
+            self.repartition(true);
+        } else {
+            self.build_neighbours();
+        }
+        self.time = time;
+        self.step = step;
+        self.periodic_work = periodic_work;
+    }
+
     /// One step, as the stages of METHOD.md §4 (their bodies are in `stages`).
-    fn advance(&mut self) -> Result<StepReport, Divergence> {
-        let dt = self.next_dt();
+    fn advance(&mut self, halvings: u32) -> Result<StepReport, Divergence> {
+        let dt = self.next_dt() * (0.5 as Real).powi(halvings as i32);
         let t = self.time;
         let gravity = self.gravity_at(t + 0.5 * dt);
 
@@ -778,6 +799,7 @@ impl Simulation {
             stats,
             pressure,
             rebuilt_at_prediction,
+            halvings,
             viscous_iterations,
             max_shift,
             mean_shift,

@@ -98,6 +98,9 @@ pub struct RunSummary {
     /// Fluid particles that left through the open sides of the domain (no wall there) and were
     /// removed.
     pub fluid_lost: u64,
+    /// Steps of this run segment (since it started or was resumed) that were taken again with
+    /// a halved time step before they passed (`health.max_step_halvings`).
+    pub steps_halved: u64,
     /// Steps taken.
     pub n_steps: u64,
     /// Wall-clock time of the stepping loop, output included [s].
@@ -152,6 +155,7 @@ impl RunSummary {
             halo_copies_per_process: Vec::new(),
             split_timing: sim.split().map(|s| s.timing()),
             fluid_lost: sim.fluid_lost(),
+            steps_halved: 0,
             n_steps: sim.step,
             wall_seconds: 0.0,
             end_time: scene.end_time,
@@ -575,6 +579,7 @@ fn run_in_pool(
         })
     };
     let mut warned_of_loss = sim.fluid_lost() > 0;
+    let mut steps_halved = 0u64;
     // Steps stop within a small fraction of a step of the end time.
     while sim.time < end_time * (1.0 - 1e-12) && options.max_steps.is_none_or(|m| sim.step < m) {
         let time_before = sim.time;
@@ -582,8 +587,18 @@ fn run_in_pool(
             Ok(report) => {
                 progress.dt_sum += report.dt;
                 progress.dt_min = progress.dt_min.min(report.dt);
-                let leaving = report.stats.n_leaving;
+                let (leaving, halvings) = (report.stats.n_leaving, report.halvings);
                 progress.particle_steps += sim.particles.len() as f64;
+                if halvings > 0 {
+                    steps_halved += 1;
+                    if writes && steps_halved == 1 {
+                        bar.suspend(|| eprintln!(
+                            "warning: the step to t = {:.4} s passed only at 1/{} of its time step (with the whole step, particles overlapped or left through a wall); a run that needs this often wants a smaller CFL number (steps_halved in summary.json)",
+                            sim.time,
+                            1u64 << halvings
+                        ));
+                    }
+                }
                 if writes && !warned_of_loss && leaving > 0 {
                     warned_of_loss = true;
                     // Shown under --quiet too (a hidden bar drops its own lines).
@@ -695,6 +710,7 @@ fn run_in_pool(
         split_timing: sim.split().map(|s| s.timing()),
         // With those past an open side after the last step (removed at the next one's start).
         fluid_lost: sim.fluid_lost() + sim.last_report().stats.n_leaving as u64,
+        steps_halved,
         n_steps: sim.step,
         wall_seconds,
         end_time,

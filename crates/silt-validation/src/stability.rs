@@ -82,8 +82,8 @@ pub struct StabilityRun {
     pub outcome: Classified,
 }
 
-/// Runs `scene` (no frames, no checkpoints) into `out_dir` and classifies it; `pressure_scale`
-/// is the ρ g H of the noise [Pa].
+/// Runs `scene` (no frames, no checkpoints, no step taken again with a halved time step) into
+/// `out_dir` and classifies it; `pressure_scale` is the ρ g H of the noise [Pa].
 pub fn classify(
     scene: &Scene,
     scene_path: &Path,
@@ -91,7 +91,11 @@ pub fn classify(
     pressure_scale: f64,
     progress: bool,
 ) -> Result<Classified, ValidationError> {
-    let (outcome, _) = crate::run_scene(scene, scene_path, out_dir, progress, &crate::RunCost::default())?;
+    // The map is of the scheme itself: a step that fails stops the run instead of being taken
+    // again with half the time step.
+    let mut scene = scene.clone();
+    scene.health.max_step_halvings = 0;
+    let (outcome, _) = crate::run_scene(&scene, scene_path, out_dir, progress, &crate::RunCost::default())?;
     let s = &outcome.summary;
     let noise = pressure_noise(&outcome.simulation, pressure_scale);
     let class = match s.status {

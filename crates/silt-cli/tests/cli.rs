@@ -146,7 +146,7 @@ fn a_diverging_run_exits_3_and_keeps_the_last_good_state() {
     assert!(!stderr.contains("panicked"));
     // Each failing step was taken again with half its time step (three times at most) before
     // the run stopped; some passed so, and the run got further than with none taken again.
-    assert!(stderr.contains("also with the time step halved 3 times"), "{stderr}");
+    assert!(stderr.contains("also at 1/8 of the time step, halved 3 times"), "{stderr}");
     let halved = summary["steps_halved"].as_u64().unwrap();
     assert!(halved >= 1, "no step passed at a halved time step");
     let reached = summary["simulated_time"].as_f64().unwrap();

@@ -728,8 +728,10 @@ impl Simulation {
                 continue;
             }
             if halvings > 0 {
-                d.detail
-                    .push_str(&format!(" (also with the time step halved {halvings} times: health.max_step_halvings)"));
+                d.detail.push_str(&format!(
+                    " (also at 1/{} of the time step, halved {halvings} times: health.max_step_halvings)",
+                    1u64 << halvings
+                ));
             }
             return Err(d);
         }

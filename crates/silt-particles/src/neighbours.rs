@@ -394,7 +394,9 @@ impl NeighbourSearch {
                     };
                     let candidates: usize = columns.iter().flatten().map(|&c| range(c).len()).sum();
                     let period = grid.period_x;
-                    let separation = |j: u32| {
+                    // By value: the candidate loop then keeps xi and the period in registers
+                    // (the stores to its stack buffer had them reloaded through references).
+                    let separation = move |j: u32| {
                         let mut d = positions[j as usize] - xi;
                         if period > 0.0 {
                             d.x = nearest_image(d.x, period);
@@ -407,15 +409,11 @@ impl NeighbourSearch {
                         // one copy into the row.
                         let mut found = [0u32; CANDIDATES_ON_STACK];
                         let mut count = 0;
-                        // Copies in registers: the stores to `found` would otherwise have them
-                        // reloaded for every candidate.
-                        let (r2, own, xi) = (r2, i as u32, xi);
+                        // Copies in registers, as `separation`'s.
+                        let (r2, own) = (r2, i as u32);
                         for &c in columns.iter().flatten() {
                             for &j in range(c) {
-                                let mut d = positions[j as usize] - xi;
-                                if period > 0.0 {
-                                    d.x = nearest_image(d.x, period);
-                                }
+                                let d = separation(j);
                                 found[count] = j;
                                 count += usize::from((d.x * d.x + d.y * d.y < r2) & (j != own));
                             }

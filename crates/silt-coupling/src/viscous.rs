@@ -54,6 +54,26 @@ pub enum ViscousSolver {
         /// 0.0168 m, the Bingham film's order 0.95 → 0.88 (PPE).
         #[serde(default = "default_true")]
         balanced: bool,
+        /// Take a strain-rate law (Bingham, Herschel–Bulkley, μ(I), μ(I_v)) per fluid pair of one
+        /// phase, at the pair's own midpoint strain rate (`silt_operators::pair_strain_rate`)
+        /// and mean pressure (default true); false: the harmonic mean of the particles'
+        /// viscosities, each at its own corrected strain rate. Pairs of two phases, of a
+        /// Newtonian phase, and with a wall keep the harmonic mean (a wall pair: the fluid
+        /// particle's own viscosity, for which the mirrored wall velocities are built).
+        ///
+        /// A particle's strain rate is a fit over its whole neighbourhood: beside a yield
+        /// surface it takes the shear of the rows on the far side, and the harmonic mean gives
+        /// a rigid plug's first rows the viscosity of the sheared layer. Measured (issue 14,
+        /// quick), harmonic → per pair: the Bingham film's time-mean profile error at l0 5 mm
+        /// 1.52 → 0.30 % (PPE); the inclined plane's 26° layer held to 10 s 13.3 → 7.0 % (PPE),
+        /// the 24° one 6.4 → 5.7 %, its observed order 1.34 → 1.61 (WC 0.79 → 0.90); the dense
+        /// submerged column's runout 29.7 → 18.2 % short; the granular collapse's a = 2 height
+        /// 14.1 / 13.7 → 7.3 / 8.2 % low (WC / PPE), but its runouts shorter (a = 2 under the
+        /// PPE 0 → 25 %, a = 1 0 → 17 % under both). At l0 2.5 mm the Bingham film's error is
+        /// level with the harmonic mean's (0.71 against 0.63 %). The pair's law is evaluated
+        /// once per step in the solve's assembly (about a fifth more time for the film).
+        #[serde(default = "default_true")]
+        law_per_pair: bool,
     },
 }
 
@@ -83,6 +103,11 @@ pub(crate) struct ViscousSystem<'a, W: Weight> {
     pub dt: Real,
     /// The order of the solve's sums (the neighbour grid's, canonical).
     pub order: CellOrder<'a>,
+    /// A fluid pair's own viscosity `μ_ij(i, j, x_ij)`, where the pair has one (a strain-rate
+    /// law taken at the pair's rate, see `ViscousSolver::Implicit::law_per_pair`); none, or
+    /// `None` for a pair: the harmonic mean of the particles' viscosities. Symmetric in `i`
+    /// and `j`.
+    pub pair_viscosity: Option<&'a (dyn Fn(usize, usize, Vec2) -> Option<Real> + Sync)>,
 }
 
 impl ImplicitViscosity {
@@ -97,27 +122,40 @@ impl ImplicitViscosity {
         max_iterations: usize,
         split: Option<&mut Split>,
     ) -> usize {
-        let n = velocity.len();
+        self.assemble(system, velocity);
+        self.system.solve(system.order, velocity, tolerance, max_iterations, split)
+    }
+
+    /// The system's rows for the right-hand side of `u_hat`.
+    fn assemble<W: Weight>(&mut self, system: &ViscousSystem<'_, W>, u_hat: &[Vec2]) {
+        let n = u_hat.len();
         let s = &system.stencil;
         let n0 = s.reference.n0;
         let scale = 4.0 * silt_math::DIM_REAL / (s.reference.lambda * n0);
         let dt = system.dt;
         let (mu, fluid, rho, ghost) = (system.viscosity, system.fluid, system.density, system.wall_velocity);
         let compression = system.compression;
-        let u_hat: &[Vec2] = velocity;
+        let pair_viscosity = system.pair_viscosity;
         self.system.assemble(n, |i, pairs| {
             if !fluid[i] {
                 return (1.0, u_hat[i]);
             }
             let (mut sum, mut walls) = (0.0, Vec2::zeros());
             let factor_i = compression_factor(compression, n0, i);
-            s.for_each_pair(i, |j, _, _, w| {
+            s.for_each_pair(i, |j, x_ij, _, w| {
                 // Times 1 without a compression weight: the same bits as the plain term.
                 let w = w * (factor_i * compression_factor(compression, n0, j));
                 if fluid[j] {
-                    let m = mu[i] + mu[j];
-                    if m > 0.0 {
-                        let c = dt * scale * mu[i] * mu[j] / m * w;
+                    let own = pair_viscosity.and_then(|f| f(i, j, x_ij));
+                    let c = match own {
+                        // As the harmonic mean's μ_i μ_j/(μ_i + μ_j) is μ/2 for equal viscosities.
+                        Some(mu_ij) => dt * scale * 0.5 * mu_ij * w,
+                        None => {
+                            let m = mu[i] + mu[j];
+                            if m > 0.0 { dt * scale * mu[i] * mu[j] / m * w } else { 0.0 }
+                        }
+                    };
+                    if c > 0.0 {
                         sum += c;
                         pairs.push((j as u32, c));
                     }
@@ -130,7 +168,6 @@ impl ImplicitViscosity {
             });
             (rho[i] + sum, u_hat[i] * rho[i] + walls)
         });
-        self.system.solve(system.order, velocity, tolerance, max_iterations, split)
     }
 }
 
@@ -181,6 +218,7 @@ mod tests {
             compression: None,
             dt,
             order: search.cell_columns(),
+            pair_viscosity: None,
         };
         let mut u = u_hat.clone();
         let mut solver = ImplicitViscosity::default();

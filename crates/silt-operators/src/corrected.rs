@@ -126,6 +126,57 @@ pub(crate) fn corrected_gradient_at<W: Weight>(
     }
 }
 
+/// A velocity gradient `[[∂u/∂x, ∂u/∂y], [∂v/∂x, ∂v/∂y]]` [1/s].
+pub type VelocityGradientTensor = [[Real; 2]; 2];
+
+/// The full corrected velocity gradient of every particle (see [`VelocityGradient`]), where
+/// `M_i` is nearly singular the plain `(d/n0) G`. Its symmetric part is
+/// [`crate::strain_rate_corrected`] (to rounding where the plain form is taken).
+pub fn velocity_gradient_corrected<W: Weight>(
+    stencil: &Stencil<'_, W>,
+    velocity: &[Vec2],
+    out: &mut [VelocityGradientTensor],
+) {
+    let n0 = stencil.reference.n0;
+    rows(out, |i| {
+        let u_i = velocity[i];
+        let mut gradient = VelocityGradient::default();
+        stencil.for_each_pair(i, |j, x_ij, r2, w| gradient.add(x_ij, velocity[j] - u_i, w / r2));
+        gradient.corrected(n0).unwrap_or_else(|| {
+            let [gxx, gxy, gyx, gyy] = gradient.sums();
+            let plain = DIM_REAL / n0;
+            [[gxx * plain, gxy * plain], [gyx * plain, gyy * plain]]
+        })
+    });
+}
+
+/// The strain-rate norm `‖E‖ = sqrt(½ E:E)` of a pair `(i, j)` at its midpoint, from the
+/// particles' velocity gradients `L_i`, `L_j` and the pair's own velocity difference
+/// `u_ij = u_j − u_i` over its separation `x_ij`: the mean gradient `L̄ = (L_i + L_j)/2` with
+/// its derivative along the pair replaced by the pair's difference quotient,
+/// `L_ij = L̄ + (u_ij − L̄ x_ij) ⊗ x_ij / r²`, so that `L_ij x_ij = u_ij`.
+///
+/// A particle's gradient is a fit over its whole neighbourhood: beside a yield surface it takes
+/// the shear of the rows on the far side, and the harmonic mean of two such particles'
+/// viscosities gives a rigid plug's pairs the viscosity of the sheared layer. The pair's own
+/// difference is what the viscous term acts on. In a linear field `u_ij = L̄ x_ij` and
+/// `L_ij = L̄` (consistent on any arrangement); the correction is bounded by `|u_ij|/r + |L̄|`
+/// (no division by a small quantity). Symmetric in `i` and `j`.
+#[inline]
+pub fn pair_strain_rate(
+    gradient_i: &VelocityGradientTensor,
+    gradient_j: &VelocityGradientTensor,
+    x_ij: Vec2,
+    u_ij: Vec2,
+) -> Real {
+    let l = |a: usize, b: usize| 0.5 * (gradient_i[a][b] + gradient_j[a][b]);
+    let (l00, l01, l10, l11) = (l(0, 0), l(0, 1), l(1, 0), l(1, 1));
+    let excess = (u_ij - Vec2::new(l00 * x_ij.x + l01 * x_ij.y, l10 * x_ij.x + l11 * x_ij.y)) / x_ij.norm_squared();
+    let (xx, yy) = (l00 + excess.x * x_ij.x, l11 + excess.y * x_ij.y);
+    let xy = 0.5 * (l01 + l10 + excess.x * x_ij.y + excess.y * x_ij.x);
+    (0.5 * (xx * xx + yy * yy + 2.0 * xy * xy)).sqrt()
+}
+
 /// Terms of the second-order Taylor polynomial in the scaled separation `q = x_ij / r_e`:
 /// `(q_x, q_y, q_x², q_x q_y, q_y²)`.
 type Basis = SVector<Real, 5>;
@@ -253,6 +304,63 @@ mod tests {
             let error = max_rel_error(&a, &g, |_| slope, |u, v| (u - v).norm(), Vec2::zeros());
             assert!(error < 1e-12, "{w:?}: {error:e}");
         }
+    }
+
+    #[test]
+    fn pair_strain_rate_is_exact_for_linear_fields_on_a_disordered_arrangement() {
+        // u = L x + c: every pair of the jittered arrangement reads ‖sym L‖ from the particles'
+        // corrected gradients and its own difference.
+        let l = [[0.3, 1.7], [-0.4, -0.3]];
+        let field = |x: Vec2| vec2(l[0][0] * x.x + l[0][1] * x.y + 0.2, l[1][0] * x.x + l[1][1] * x.y - 0.1);
+        let shear = 0.5 * (l[0][1] + l[1][0]);
+        let exact = (0.5 * (l[0][0] * l[0][0] + l[1][1] * l[1][1] + 2.0 * shear * shear)).sqrt();
+        for w in kernels(0.02) {
+            let a = arrangement(0.02, JITTER, w.influence_radius());
+            let u: Vec<Vec2> = a.positions.iter().map(|&x| field(x)).collect();
+            let s = stencil(&a, w);
+            let mut gradients = vec![[[0.0; 2]; 2]; u.len()];
+            velocity_gradient_corrected(&s, &u, &mut gradients);
+            let mut worst: Real = 0.0;
+            for &i in &a.interior {
+                s.for_each_pair(i, |j, x_ij, _, _| {
+                    let rate = pair_strain_rate(&gradients[i], &gradients[j], x_ij, u[j] - u[i]);
+                    worst = worst.max((rate - exact).abs() / exact);
+                });
+            }
+            assert!(worst < 1e-10, "{w:?}: {worst:e}");
+        }
+    }
+
+    #[test]
+    fn pair_strain_rate_sees_a_rigid_pair_beside_a_sheared_layer() {
+        // Bingham-like: u = (γ̇ (z_y − z), 0) below the yield surface z_y, rigid above. Particles
+        // just above it take the layer's shear into their gradients; a pair of two of them that
+        // does not straddle z_y reads the rate its own difference gives along it.
+        let (rate, yield_height, spacing) = (2.0, 0.5, 0.02);
+        let field = |x: Vec2| vec2(rate * (yield_height - x.y).max(0.0), 0.0);
+        let w = Kernel::Wendland1995.with_radius(2.1 * spacing);
+        let a = arrangement(spacing, 0.0, w.influence_radius());
+        let u: Vec<Vec2> = a.positions.iter().map(|&x| field(x)).collect();
+        let s = stencil(&a, w);
+        let mut gradients = vec![[[0.0; 2]; 2]; u.len()];
+        velocity_gradient_corrected(&s, &u, &mut gradients);
+        // Rows at z = 0.51 and 0.53 (one and two spacings above z_y = 0.5, less half of one).
+        let site = |row: Real| {
+            (0..a.positions.len())
+                .find(|&k| (a.positions[k].x - 0.51).abs() < 1e-9 && (a.positions[k].y - row).abs() < 1e-9)
+                .unwrap()
+        };
+        let (i, j) = (site(0.51), site(0.53));
+        let mean_of_particles = 0.5 * (gradients[i][0][1] + gradients[j][0][1]);
+        assert!(mean_of_particles.abs() > 0.1 * rate, "the particles' gradients see the shear: {mean_of_particles}");
+        let x_ij = a.positions[j] - a.positions[i];
+        let pair = pair_strain_rate(&gradients[i], &gradients[j], x_ij, u[j] - u[i]);
+        assert!(pair < 1e-12, "a vertical rigid pair reads no shear: {pair}");
+        assert_eq!(pair, pair_strain_rate(&gradients[j], &gradients[i], -x_ij, u[i] - u[j]));
+        // A vertical pair inside the sheared layer reads its shear, ‖E‖ = γ̇/2.
+        let (k, m) = (site(0.43), site(0.45));
+        let sheared = pair_strain_rate(&gradients[k], &gradients[m], a.positions[m] - a.positions[k], u[m] - u[k]);
+        assert!((sheared - 0.5 * rate).abs() < 1e-9 * rate, "{sheared}");
     }
 
     #[test]

@@ -16,7 +16,10 @@ mod kernels;
 mod operators;
 
 pub use continuity::continuity_rate;
-pub use corrected::{Moments, VelocityGradient, gradient_corrected, laplacian_least_squares};
+pub use corrected::{
+    Moments, VelocityGradient, VelocityGradientTensor, gradient_corrected, laplacian_least_squares, pair_strain_rate,
+    velocity_gradient_corrected,
+};
 pub use kernels::{Kernel, KernelWeight, Koshizuka1996, Reference, Weight, Wendland1995};
 pub use operators::{
     ArtificialViscosity, Stencil, ViscousAndPressure, compression_factor, divergence, gradient, gradient_conservative,

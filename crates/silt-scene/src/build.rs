@@ -103,8 +103,12 @@ impl Scene {
         match (self.physics.viscosity, self.physics.viscous_solver) {
             (false, _) => modules.push("viscous term: off".into()),
             (true, silt_coupling::ViscousSolver::Explicit) => modules.push("viscous term: explicit".into()),
-            (true, silt_coupling::ViscousSolver::Implicit { .. }) => {
-                modules.push("viscous term: implicit".into());
+            (true, silt_coupling::ViscousSolver::Implicit { law_per_pair, .. }) => {
+                modules.push(if law_per_pair && !flow_dependent.is_empty() {
+                    "viscous term: implicit, strain-rate law per pair".into()
+                } else {
+                    "viscous term: implicit".into()
+                });
                 if flow_dependent.is_empty()
                     && self.fluids.iter().enumerate().all(|(k, f)| !used(k) || f.rheology.max_viscosity() < 1.0)
                 {

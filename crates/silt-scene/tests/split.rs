@@ -133,8 +133,12 @@ fn the_landslide_split_over_ranks_is_bit_identical() {
 #[test]
 fn a_long_implicit_solve_split_over_ranks_is_bit_identical() {
     let mut scene = scene("submarine_landslide.ron", 0.03);
-    scene.physics.viscous_solver =
-        silt_coupling::ViscousSolver::Implicit { tolerance: 1e-12, max_iterations: 500, balanced: true };
+    scene.physics.viscous_solver = silt_coupling::ViscousSolver::Implicit {
+        tolerance: 1e-12,
+        max_iterations: 500,
+        balanced: true,
+        law_per_pair: true,
+    };
     for fluid in &mut scene.fluids {
         if let silt_rheology::Material::Newtonian(water) = &mut fluid.rheology {
             water.viscosity = 1.0e6;

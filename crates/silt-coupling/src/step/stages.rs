@@ -12,9 +12,9 @@ use rayon::prelude::*;
 use silt_geometry::Motion;
 use silt_math::{Real, Sym2, Vec2};
 use silt_operators::{
-    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, ViscousAndPressure, Weight, continuity_rate,
-    gradient_conservative_rows, gradient_min, no_slip_velocity, number_density, strain_rate_corrected,
-    viscous_minus_pressure_gradient, viscous_term_weighted,
+    ArtificialViscosity, KernelWeight, Stencil, VelocityGradient, VelocityGradientTensor, ViscousAndPressure, Weight,
+    continuity_rate, gradient_conservative_rows, gradient_min, no_slip_velocity, number_density, pair_strain_rate,
+    strain_rate_corrected, velocity_gradient_corrected, viscous_minus_pressure_gradient, viscous_term_weighted,
 };
 use silt_particles::{Kind, Particles};
 use silt_pressure::{
@@ -71,6 +71,18 @@ struct FlowViscosity {
     pore: Option<PoreStage>,
     /// Strain rate E of each particle.
     strain_rate: Vec<Sym2>,
+    /// The pair law of the implicit solve, when on.
+    pair: Option<PairStage>,
+}
+
+/// A strain-rate law taken per pair in the implicit viscous solve, at the pair's own rate
+/// (`ViscousSolver::Implicit::law_per_pair`), with its reused buffers.
+#[derive(Debug, Default)]
+struct PairStage {
+    /// Each particle's velocity gradient at x^k (of the mirrored velocities, as its strain rate).
+    gradient: Vec<VelocityGradientTensor>,
+    /// Each particle's eddy viscosity ρ ν_t (turbulence on; empty otherwise).
+    eddy: Vec<Real>,
 }
 
 /// The pressure a pressure-dependent law (μ(I)) sees.
@@ -221,9 +233,13 @@ impl Modules {
             friction,
             pore,
             strain_rate: Vec::new(),
+            pair: (modules
+                && matches!(params.viscous_solver, ViscousSolver::Implicit { law_per_pair: true, .. })
+                && phases.iter().any(|phase| phase.material.needs_strain_rate()))
+            .then(PairStage::default),
         });
         let implicit_viscosity = match params.viscous_solver {
-            ViscousSolver::Implicit { tolerance, max_iterations, balanced } if modules => Some(ImplicitStage {
+            ViscousSolver::Implicit { tolerance, max_iterations, balanced, .. } if modules => Some(ImplicitStage {
                 tolerance,
                 max_iterations,
                 balanced: balanced && params.splitting.predictor_share() < 1.0,
@@ -405,7 +421,17 @@ impl Simulation {
         let Some(mut stage) = self.modules.flow_viscosity.take() else { return };
         let n = self.particles.len();
         stage.strain_rate.resize(n, Sym2::ZERO);
-        strain_rate_corrected(&self.stencil(), &self.scratch.shear_velocity, &mut stage.strain_rate);
+        match &mut stage.pair {
+            // The pairs need the whole gradient; the particles' strain rate is its symmetric part.
+            Some(pair) => {
+                pair.gradient.resize(n, [[0.0; 2]; 2]);
+                velocity_gradient_corrected(&self.stencil(), &self.scratch.shear_velocity, &mut pair.gradient);
+                stage.strain_rate.par_iter_mut().zip(pair.gradient.par_iter()).with_min_len(MIN_ROWS).for_each(
+                    |(e, [[dudx, dudy], [dvdx, dvdy]])| *e = Sym2 { xx: *dudx, yy: *dvdy, xy: 0.5 * (dudy + dvdx) },
+                );
+            }
+            None => strain_rate_corrected(&self.stencil(), &self.scratch.shear_velocity, &mut stage.strain_rate),
+        }
         if let Some(friction) = &mut stage.friction {
             let phase = &self.particles.phase;
             let compression = self.compression();
@@ -474,6 +500,18 @@ impl Simulation {
             Some(split) => split.max(largest),
             None => largest,
         };
+        if let (Some(pair), Some(t)) = (&mut stage.pair, turbulence) {
+            // The pairs take the mean of their particles' eddy viscosities.
+            let p = &self.particles;
+            pair.eddy.clear();
+            pair.eddy.par_extend(
+                stage
+                    .strain_rate
+                    .par_iter()
+                    .zip(p.density.par_iter())
+                    .map(|(e, rho)| rho * t.eddy_viscosity(e.norm(), l0)),
+            );
+        }
         self.modules.flow_viscosity = Some(stage);
     }
 
@@ -638,6 +676,37 @@ impl Simulation {
                     }
                 });
                 let mut velocity = std::mem::take(&mut self.particles.velocity);
+                // The law per pair of a strain-rate material (see `PairStage`).
+                let flow = self.modules.flow_viscosity.as_ref();
+                let law_pressure: &[Real] = match flow.and_then(|f| f.friction.as_ref()) {
+                    Some(friction) => &friction.scratch.pressure,
+                    None => &self.particles.pressure,
+                };
+                let dilatancy = flow
+                    .and_then(|f| f.pore.as_ref())
+                    .map(|pore| (pore.settings.sediment_phase, pore.dilatancy_friction.as_slice()));
+                let (phases, phase, fluid) = (&self.phases, &self.particles.phase, &self.scratch.fluid);
+                let shear_velocity = &self.scratch.shear_velocity;
+                let pair_law = flow.and_then(|f| f.pair.as_ref()).map(|pair| {
+                    move |i: usize, j: usize, x_ij: Vec2| -> Option<Real> {
+                        let own = phase[i].0;
+                        let material = &phases[own as usize].material;
+                        if !fluid[j] || phase[j].0 != own || !material.needs_strain_rate() {
+                            return None;
+                        }
+                        let (gradient, u) = (&pair.gradient, shear_velocity);
+                        let rate = pair_strain_rate(&gradient[i], &gradient[j], x_ij, u[j] - u[i]);
+                        let pressure = 0.5 * (law_pressure[i] + law_pressure[j]);
+                        let mu = match dilatancy {
+                            Some((sediment, tan_psi)) if own == sediment => {
+                                material.effective_viscosity_with(rate, pressure, 0.5 * (tan_psi[i] + tan_psi[j]))
+                            }
+                            _ => material.effective_viscosity(rate, pressure),
+                        };
+                        let eddy = if pair.eddy.is_empty() { 0.0 } else { 0.5 * (pair.eddy[i] + pair.eddy[j]) };
+                        Some(mu + eddy)
+                    }
+                });
                 let system = ViscousSystem {
                     // The fields, not `self.stencil()`: the split is borrowed apart.
                     stencil: Stencil {
@@ -658,6 +727,9 @@ impl Simulation {
                     ),
                     dt,
                     order: self.search.cell_columns(),
+                    pair_viscosity: pair_law
+                        .as_ref()
+                        .map(|f| f as &(dyn Fn(usize, usize, Vec2) -> Option<Real> + Sync)),
                 };
                 let split = self.split.as_mut();
                 let iterations =

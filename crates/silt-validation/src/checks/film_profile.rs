@@ -105,6 +105,9 @@ impl CheckKind for FilmProfile {
         if run.spec.refinement.is_some() {
             let mut points = vec![(l0, main_error)];
             let mut final_points = vec![(l0, main.final_state)];
+            // The time-mean profile's error, without the fluctuation about it (the pressure's
+            // noise), is the discretisation's own.
+            let mut mean_points = vec![(l0, main.window.as_ref().map_or(f64::NAN, |w| w.of_mean))];
             for &h in run.refinement_spacings() {
                 let refined = run.scene.with_particle_spacing(h);
                 let (o, _) = run.run(&refined, &format!("l0_{h}"))?;
@@ -113,13 +116,17 @@ impl CheckKind for FilmProfile {
                 out.values.insert(format!("velocity_l2_rel_error_at_l0_{h}"), e);
                 points.push((h, e));
                 final_points.push((h, errors.as_ref().map_or(f64::NAN, |e| e.final_state)));
-                if let Some(window) = errors.as_ref().and_then(|e| e.window.as_ref()) {
+                let window = errors.as_ref().and_then(|e| e.window.as_ref());
+                if let Some(window) = window {
                     out.values.insert(format!("velocity_fluctuation_rel_at_l0_{h}"), window.fluctuation);
+                    out.values.insert(format!("velocity_l2_rel_error_of_mean_at_l0_{h}"), window.of_mean);
                 }
+                mean_points.push((h, window.map_or(f64::NAN, |w| w.of_mean)));
             }
             out.values.insert("observed_order".to_string(), metrics::observed_order(&points));
             if main.window.is_some() {
                 out.values.insert("observed_order_final".to_string(), metrics::observed_order(&final_points));
+                out.values.insert("observed_order_of_mean".to_string(), metrics::observed_order(&mean_points));
             }
         }
         Ok(out)

@@ -56,23 +56,24 @@ pub enum ViscousSolver {
         balanced: bool,
         /// Take a strain-rate law (Bingham, Herschel–Bulkley, μ(I), μ(I_v)) per fluid pair of one
         /// phase, at the pair's own midpoint strain rate (`silt_operators::pair_strain_rate`)
-        /// and mean pressure (default true); false: the harmonic mean of the particles'
-        /// viscosities, each at its own corrected strain rate. Pairs of two phases, of a
-        /// Newtonian phase, and with a wall keep the harmonic mean (a wall pair: the fluid
-        /// particle's own viscosity, for which the mirrored wall velocities are built).
+        /// and mean pressure (default false: the harmonic mean of the particles' viscosities,
+        /// each at its own corrected strain rate). Pairs of two phases, of a Newtonian phase,
+        /// and with a wall keep the harmonic mean (a wall pair: the fluid particle's own
+        /// viscosity, for which the mirrored wall velocities are built).
         ///
         /// A particle's strain rate is a fit over its whole neighbourhood: beside a yield
         /// surface it takes the shear of the rows on the far side, and the harmonic mean gives
         /// a rigid plug's first rows the viscosity of the sheared layer. Measured (issue 14,
         /// quick), harmonic → per pair: the Bingham film's time-mean profile error at l0 5 mm
         /// 1.52 → 0.30 % (PPE); the inclined plane's 26° layer held to 10 s 13.3 → 7.0 % (PPE),
-        /// the 24° one 6.4 → 5.7 %, its observed order 1.34 → 1.61 (WC 0.79 → 0.90); the dense
-        /// submerged column's runout 29.7 → 18.2 % short; the granular collapse's a = 2 height
-        /// 14.1 / 13.7 → 7.3 / 8.2 % low (WC / PPE), but its runouts shorter (a = 2 under the
-        /// PPE 0 → 25 %, a = 1 0 → 17 % under both). At l0 2.5 mm the Bingham film's error is
-        /// level with the harmonic mean's (0.71 against 0.63 %). The pair's law is evaluated
-        /// once per step in the solve's assembly (about a fifth more time for the film).
-        #[serde(default = "default_true")]
+        /// the 24° one 6.4 → 5.7 %; the dense submerged column's runout 29.7 → 18.2 % short;
+        /// the granular collapse's a = 2 height 14.1 / 13.7 → 7.3 / 8.2 % low (WC / PPE).
+        /// Off by default because it does not converge: the pair's difference quotient is not
+        /// averaged over the neighbourhood as a particle's gradient is, and its noise grows as
+        /// the spacing falls. Full study, PPE, 24° incline at l0 5 / 2.5 / 1.25 mm: harmonic
+        /// 6.8 / 3.4 / 2.4 %, per pair 6.2 / 2.9 / 19.9 % (the surface 11 % fast at 1.25 mm);
+        /// the Bingham film at 2.5 mm 0.84 % harmonic, 1.24 % per pair.
+        #[serde(default)]
         law_per_pair: bool,
     },
 }

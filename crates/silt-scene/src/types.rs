@@ -247,8 +247,8 @@ pub struct Physics {
     pub friction_pressure: FrictionPressureChoice,
     /// The viscous term (default `Explicit`): `Implicit(tolerance: 1e-6, max_iterations: 500)`
     /// removes the viscous time-step limit, so that a visco-plastic material can have the high
-    /// viscosity cap that holds it at rest below its yield; there a strain-rate law is taken per
-    /// pair of particles unless `law_per_pair: false` (see `silt_coupling::ViscousSolver`).
+    /// viscosity cap that holds it at rest below its yield; `law_per_pair: true` takes a
+    /// strain-rate law per pair of particles (experimental, see `silt_coupling::ViscousSolver`).
     #[serde(default)]
     pub viscous_solver: silt_coupling::ViscousSolver,
     /// Particle shifting after each step (default `Off`), e.g. `Fickian(coefficient: 2.0)`

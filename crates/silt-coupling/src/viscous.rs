@@ -68,11 +68,13 @@ pub enum ViscousSolver {
         /// 1.52 → 0.30 % (PPE); the inclined plane's 26° layer held to 10 s 13.3 → 7.0 % (PPE),
         /// the 24° one 6.4 → 5.7 %; the dense submerged column's runout 29.7 → 18.2 % short;
         /// the granular collapse's a = 2 height 14.1 / 13.7 → 7.3 / 8.2 % low (WC / PPE).
-        /// Off by default because it does not converge: the pair's difference quotient is not
-        /// averaged over the neighbourhood as a particle's gradient is, and its noise grows as
-        /// the spacing falls. Full study, PPE, 24° incline at l0 5 / 2.5 / 1.25 mm: harmonic
-        /// 6.8 / 3.4 / 2.4 %, per pair 6.2 / 2.9 / 19.9 % (the surface 11 % fast at 1.25 mm);
-        /// the Bingham film at 2.5 mm 0.84 % harmonic, 1.24 % per pair.
+        /// Off by default until its convergence is measured cleanly. A full study (PPE, 24°
+        /// incline, l0 5 / 2.5 / 1.25 mm) read 6.2 / 2.9 / 19.9 % per pair against
+        /// 6.8 / 3.4 / 2.4 % harmonic, but its refinement runs kept the 2.5 mm run's step cap
+        /// (`Scene::with_particle_spacing` after `with_pressure_method`), so the 1.25 mm run
+        /// took twice its own flow-CFL step. With its own step (0.375 ms) the 1.25 mm layer
+        /// reads 3.0 % per pair and 2.5 % harmonic: both converge, but the law per pair, its
+        /// rates taken at the step's start, is the more sensitive to the step.
         #[serde(default)]
         law_per_pair: bool,
     },

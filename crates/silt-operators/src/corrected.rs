@@ -139,15 +139,26 @@ pub fn velocity_gradient_corrected<W: Weight>(
 ) {
     let n0 = stencil.reference.n0;
     rows(out, |i| {
-        let u_i = velocity[i];
-        let mut gradient = VelocityGradient::default();
-        stencil.for_each_pair(i, |j, x_ij, r2, w| gradient.add(x_ij, velocity[j] - u_i, w / r2));
-        gradient.corrected(n0).unwrap_or_else(|| {
-            let [gxx, gxy, gyx, gyy] = gradient.sums();
+        velocity_gradient_at(stencil, velocity, i).unwrap_or_else(|[gxx, gxy, gyx, gyy]| {
             let plain = DIM_REAL / n0;
             [[gxx * plain, gxy * plain], [gyx * plain, gyy * plain]]
         })
     });
+}
+
+/// Row `i` of the corrected velocity gradient, or where `M_i` is nearly singular the sums `G`
+/// (xx, xy, yx, yy) for the caller's plain form: the one pass over the neighbours that
+/// [`velocity_gradient_corrected`] and [`crate::strain_rate_corrected`] share.
+#[inline]
+pub(crate) fn velocity_gradient_at<W: Weight>(
+    stencil: &Stencil<'_, W>,
+    velocity: &[Vec2],
+    i: usize,
+) -> Result<VelocityGradientTensor, [Real; 4]> {
+    let u_i = velocity[i];
+    let mut gradient = VelocityGradient::default();
+    stencil.for_each_pair(i, |j, x_ij, r2, w| gradient.add(x_ij, velocity[j] - u_i, w / r2));
+    gradient.corrected(stencil.reference.n0).ok_or_else(|| gradient.sums())
 }
 
 /// The strain-rate norm `‖E‖ = sqrt(½ E:E)` of a pair `(i, j)` at its midpoint, from the

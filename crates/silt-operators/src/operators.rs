@@ -4,7 +4,6 @@
 //! `w = w(r)`, `d = 2`. Pairs with `r ≥ r_e` contribute nothing, so the neighbour list may have
 //! been built with a larger radius (a skin).
 
-use crate::corrected::VelocityGradient;
 use crate::{Reference, Weight};
 use rayon::prelude::*;
 use silt_math::{DIM_REAL, Real, Sym2, Vec2};
@@ -454,15 +453,9 @@ pub fn strain_rate<W: Weight>(stencil: &Stencil<'_, W>, velocity: &[Vec2], out: 
 /// Same single pass over the neighbours.
 pub fn strain_rate_corrected<W: Weight>(stencil: &Stencil<'_, W>, velocity: &[Vec2], out: &mut [Sym2]) {
     let n0 = stencil.reference.n0;
-    rows(out, |i| {
-        let u_i = velocity[i];
-        let mut gradient = VelocityGradient::default();
-        stencil.for_each_pair(i, |j, x_ij, r2, w| gradient.add(x_ij, velocity[j] - u_i, w / r2));
-        let Some([[dudx, dudy], [dvdx, dvdy]]) = gradient.corrected(n0) else {
-            let [gxx, gxy, gyx, gyy] = gradient.sums();
-            return Sym2 { xx: 2.0 * gxx / n0, yy: 2.0 * gyy / n0, xy: (gxy + gyx) / n0 };
-        };
-        Sym2 { xx: dudx, yy: dvdy, xy: 0.5 * (dudy + dvdx) }
+    rows(out, |i| match crate::corrected::velocity_gradient_at(stencil, velocity, i) {
+        Ok([[dudx, dudy], [dvdx, dvdy]]) => Sym2 { xx: dudx, yy: dvdy, xy: 0.5 * (dudy + dvdx) },
+        Err([gxx, gxy, gyx, gyy]) => Sym2 { xx: 2.0 * gxx / n0, yy: 2.0 * gyy / n0, xy: (gxy + gyx) / n0 },
     });
 }
 

@@ -132,24 +132,29 @@ fn the_landslide_split_over_ranks_is_bit_identical() {
 /// it is). The same bits on 2 ranks as on one.
 #[test]
 fn a_long_implicit_solve_split_over_ranks_is_bit_identical() {
-    let mut scene = scene("submarine_landslide.ron", 0.03);
-    scene.physics.viscous_solver = silt_coupling::ViscousSolver::Implicit {
-        tolerance: 1e-12,
-        max_iterations: 500,
-        balanced: true,
-        law_per_pair: true,
-    };
-    for fluid in &mut scene.fluids {
-        if let silt_rheology::Material::Newtonian(water) = &mut fluid.rheology {
-            water.viscosity = 1.0e6;
+    // Both pair treatments of the sediment's law: the harmonic mean (the default) and the law
+    // per pair, whose pairs read the halo's velocity gradients.
+    for law_per_pair in [false, true] {
+        let mut scene = scene("submarine_landslide.ron", 0.03);
+        scene.physics.viscous_solver = silt_coupling::ViscousSolver::Implicit {
+            tolerance: 1e-12,
+            max_iterations: 500,
+            balanced: true,
+            law_per_pair,
+        };
+        for fluid in &mut scene.fluids {
+            if let silt_rheology::Material::Newtonian(water) = &mut fluid.rheology {
+                water.viscosity = 1.0e6;
+            }
         }
+        let mut sim = scene.build().unwrap().simulation;
+        let iterations = (0..20).map(|_| sim.step().unwrap().viscous_iterations).max().unwrap();
+        let halo = scene.build().unwrap().simulation.split_over(Box::new(silt_parallel::OneProcess)).unwrap();
+        let halo_columns = halo.split().unwrap().halo_columns();
+        assert!(iterations > 2 * halo_columns, "{iterations} iterations, {halo_columns} halo columns");
+        let label = format!("submarine_landslide.ron (viscous water, law per pair {law_per_pair})");
+        compare_scene(&label, &scene, 60, &[2], false);
     }
-    let mut sim = scene.build().unwrap().simulation;
-    let iterations = (0..20).map(|_| sim.step().unwrap().viscous_iterations).max().unwrap();
-    let halo = scene.build().unwrap().simulation.split_over(Box::new(silt_parallel::OneProcess)).unwrap();
-    let halo_columns = halo.split().unwrap().halo_columns();
-    assert!(iterations > 2 * halo_columns, "{iterations} iterations, {halo_columns} halo columns");
-    compare_scene("submarine_landslide.ron (viscous water)", &scene, 60, &[2], false);
 }
 
 /// The PPE dam break (the consistent system by the Chebyshev iteration, the defaults): each step

@@ -47,6 +47,14 @@ pub struct TimeStepLimits {
     /// Upper bound on Δt [s], if any.
     #[serde(default)]
     pub max_dt: Option<Real>,
+    /// Floor [m/s] on the speed in the flow CFL limit, Δt ≤ `flow_cfl` l0 / max(|u|max, floor),
+    /// for a method without a sound speed: without it nothing but the body force limits Δt
+    /// while the fluid is still at rest. Given as a speed rather than a step, so that it scales
+    /// with the particle spacing (a refinement run keeps its own CFL number). A weakly
+    /// compressible run ignores it (its sound speed already bounds the step). Default none;
+    /// `Scene::with_pressure_method` sets the speed the WC scene expected, c0/10.
+    #[serde(default)]
+    pub flow_speed_floor: Option<Real>,
 }
 
 fn default_cfl() -> Real {
@@ -70,6 +78,7 @@ impl Default for TimeStepLimits {
             viscous: default_viscous(),
             force: default_force(),
             max_dt: None,
+            flow_speed_floor: None,
         }
     }
 }

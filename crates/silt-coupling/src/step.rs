@@ -670,7 +670,7 @@ impl Simulation {
         let mut dt = Real::INFINITY;
         let (cfl, signal) = match self.pressure.policy().cfl_signal {
             CflSignal::Acoustic(c0) => (limits.cfl, c0 + max_speed),
-            CflSignal::Flow => (limits.flow_cfl, max_speed),
+            CflSignal::Flow => (limits.flow_cfl, max_speed.max(limits.flow_speed_floor.unwrap_or(0.0))),
         };
         if signal > 0.0 {
             dt = dt.min(cfl * l0 / signal);

@@ -64,17 +64,20 @@ pub enum ViscousSolver {
         /// A particle's strain rate is a fit over its whole neighbourhood: beside a yield
         /// surface it takes the shear of the rows on the far side, and the harmonic mean gives
         /// a rigid plug's first rows the viscosity of the sheared layer. Measured (issue 14,
-        /// quick), harmonic → per pair: the Bingham film's time-mean profile error at l0 5 mm
-        /// 1.52 → 0.30 % (PPE); the inclined plane's 26° layer held to 10 s 13.3 → 7.0 % (PPE),
-        /// the 24° one 6.4 → 5.7 %; the dense submerged column's runout 29.7 → 18.2 % short;
-        /// the granular collapse's a = 2 height 14.1 / 13.7 → 7.3 / 8.2 % low (WC / PPE).
-        /// Off by default until its convergence is measured cleanly. A full study (PPE, 24°
-        /// incline, l0 5 / 2.5 / 1.25 mm) read 6.2 / 2.9 / 19.9 % per pair against
-        /// 6.8 / 3.4 / 2.4 % harmonic, but its refinement runs kept the 2.5 mm run's step cap
-        /// (`Scene::with_particle_spacing` after `with_pressure_method`), so the 1.25 mm run
-        /// took twice its own flow-CFL step. With its own step (0.375 ms) the 1.25 mm layer
-        /// reads 3.0 % per pair and 2.5 % harmonic: both converge, but the law per pair, its
-        /// rates taken at the step's start, is the more sensitive to the step.
+        /// quick, before each refinement run took its own step), harmonic → per pair: the
+        /// Bingham film's time-mean profile error at l0 5 mm 1.52 → 0.30 % (PPE); the inclined
+        /// plane's 26° layer held to 10 s 13.3 → 7.0 % (PPE), the 24° one 6.4 → 5.7 %; the dense
+        /// submerged column's runout 29.7 → 18.2 % short; the granular collapse's a = 2 height
+        /// 14.1 / 13.7 → 7.3 / 8.2 % low (WC / PPE).
+        /// Off by default: on the incline it does not converge. The full study (PPE, l0 5 /
+        /// 2.5 / 1.25 mm, each run at its own flow-CFL step since the step's floor is a speed,
+        /// `TimeStepLimits::flow_speed_floor`) reads at 24° 5.7 / 2.9 / 15.0 % per pair (surface
+        /// 1.08 of Bagnold at 1.25 mm) against 6.4 / 3.4 / 2.5 % harmonic, and at 26°
+        /// 4.6 / 24.3 / 47 % against 6.9 / 17.3 / 29 % (the 2.5 mm run held to 10 s). One 1.25 mm run outside the study (`silt run
+        /// --spacing 0.00125`, the scene's five-digit gravity in place of the study's tilt of
+        /// |g|) read 3.0 % per pair: at that spacing the law per pair is not robust, where the
+        /// harmonic mean read 2.5 % both ways. The pair's difference quotient is not averaged
+        /// over a neighbourhood as a particle's gradient is.
         #[serde(default)]
         law_per_pair: bool,
     },

@@ -175,8 +175,9 @@ impl Scene {
 
     /// A copy whose pressure method is `method`, for running one scene under both. Switching to
     /// PPE uses the scene's `ppe` parameters (default `PpeParams::default()`), leaves out the
-    /// scene's artificial viscosity and, unless the scene sets `max_dt`, caps Δt at
-    /// `flow_cfl · l0 / |u|max` with the flow speed the WC parameters expected; switching to WC
+    /// scene's artificial viscosity and, unless the scene sets `max_dt` or `flow_speed_floor`,
+    /// floors the flow CFL limit's speed at the one the WC parameters expected (c0/10), so that
+    /// Δt ≤ `flow_cfl · l0 / max(|u|max, c0/10)` at every spacing; switching to WC
     /// needs the scene's own weakly compressible parameters, so a PPE scene cannot be switched.
     ///
     /// Artificial viscosity is left out because it is a weakly compressible stabiliser (its
@@ -204,10 +205,11 @@ impl Scene {
                 // Without a sound speed, nothing limits Δt while the fluid is still at rest but
                 // the body force; cap it by the CFL number on the flow speed the WC scene
                 // expected (c0 = 10 |u|max).
+                // The floor is a speed, not a step, so that a copy at another spacing
+                // (`with_particle_spacing`, in either order) keeps its own CFL number.
                 let mut time_step = self.time_step;
-                if time_step.max_dt.is_none() {
-                    let expected_speed = wc.sound_speed.value() * silt_pressure::DERIVED_MACH;
-                    time_step.max_dt = Some(time_step.flow_cfl * self.particle_spacing / expected_speed);
+                if time_step.max_dt.is_none() && time_step.flow_speed_floor.is_none() {
+                    time_step.flow_speed_floor = Some(wc.sound_speed.value() * silt_pressure::DERIVED_MACH);
                 }
                 Ok(Scene {
                     pressure: PressureScheme::Implicit(self.ppe.unwrap_or_default()),

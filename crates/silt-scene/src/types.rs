@@ -1087,6 +1087,9 @@ impl Scene {
         if let Some(m) = ts.max_dt {
             positive("time_step.max_dt", m, "[s]", out);
         }
+        if let Some(speed) = ts.flow_speed_floor {
+            positive("time_step.flow_speed_floor", speed, "[m/s]", out);
+        }
         positive("end_time", self.end_time, "[s]", out);
         positive("output.frame_interval", self.output.frame_interval, "[s]", out);
         if let Some(d) = self.output.diagnostics_interval {

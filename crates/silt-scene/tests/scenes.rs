@@ -131,10 +131,23 @@ fn switching_to_ppe_picks_its_gradient_and_leaves_out_artificial_viscosity() {
     }
     let e = with_viscosity.validate().unwrap_err();
     assert_eq!(e.field, "physics.artificial_viscosity.signal_speed", "{}", e.message);
-    // Δt capped by the scene's flow CFL number (0.4) on the expected flow speed, 6.3 m/s.
+    // At rest Δt is the scene's flow CFL number (0.4) on the expected flow speed, 6.3 m/s, at
+    // whatever spacing the copy runs (a refinement run takes its own step, in either order of
+    // the two conversions), unless gravity's limit is the stricter.
     assert_eq!(ppe.time_step.flow_cfl, 0.4);
-    let max_dt = ppe.time_step.max_dt.unwrap();
-    assert!((max_dt - 0.4 * 0.02 / 6.3).abs() < 1e-12, "{max_dt}");
+    assert_eq!(ppe.time_step.max_dt, None);
+    assert_eq!(ppe.time_step.flow_speed_floor, Some(6.3));
+    for l0 in [0.04, 0.02] {
+        let first_dt = |s: &silt_scene::Scene| s.build().unwrap().simulation.next_dt();
+        let converted_first = first_dt(&ppe.with_particle_spacing(l0));
+        let refined_first = first_dt(&scene.with_particle_spacing(l0).with_pressure_method(Method::Ppe).unwrap());
+        let expected = (0.4 * l0 / 6.3).min(ppe.time_step.force * (l0 / 9.81).sqrt());
+        assert!(
+            (converted_first - expected).abs() < 1e-12 * expected,
+            "l0 {l0}: {converted_first} s, expected {expected} s"
+        );
+        assert_eq!(converted_first, refined_first, "l0 {l0}");
+    }
     ppe.validate().unwrap();
     // The λ-Laplacian system goes with the eq. 4 gradient.
     let mut laplacian = ppe.clone();

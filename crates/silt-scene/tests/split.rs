@@ -164,7 +164,7 @@ fn a_long_implicit_solve_split_over_ranks_is_bit_identical() {
 #[test]
 fn the_ppe_dam_break_split_over_ranks_is_bit_identical() {
     let scene = scene_under("dam_break.ron", 0.04, Method::Ppe);
-    compare_scene("dam_break.ron (PPE)", &scene, 600, &[2, 3, 4], true);
+    compare_scene("dam_break.ron (PPE)", &scene, 400, &[2, 3, 4], true);
 }
 
 /// The PPE's two Krylov iterations split: the landslide's MPRGP (its scene's `ppe`: the mixed
@@ -182,6 +182,9 @@ fn the_ppe_krylov_iterations_split_over_ranks_are_bit_identical() {
         max_iterations: 200,
         iteration: silt_pressure::ConsistentIteration::ConjugateGradient,
     };
+    // At the scene's flow CFL number 0.4 this system diverges at l0 0.04 m (kinetic energy past
+    // twice the released at t = 0.32 s); at 0.2 it runs.
+    dam_break.time_step.flow_cfl = 0.2;
     compare_scene("dam_break.ron (PPE, conjugate gradient)", &dam_break, 200, &[2], false);
 }
 

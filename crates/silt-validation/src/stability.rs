@@ -148,12 +148,11 @@ fn sweeps() -> Vec<Sweep> {
             apply: |scene, c| {
                 let method = scene.method();
                 let ts = &mut scene.time_step;
-                let scale = c / ts.flow_cfl;
+                // Under PPE the derived cap at rest is a speed floor, which scales with C.
                 if method == Method::Wc {
                     ts.cfl = c;
                 } else {
                     ts.flow_cfl = c;
-                    ts.max_dt = ts.max_dt.map(|m| m * scale);
                 }
                 ts.force = 1.25 * c;
             },

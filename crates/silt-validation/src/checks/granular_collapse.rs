@@ -8,8 +8,8 @@ use silt_particles::Kind;
 
 /// Dry granular column collapse (column of width L0 against the wall at x = `back_wall_x`,
 /// the first region a `Box` whose top the check sets to a L0), at each aspect ratio a:
-/// from the surface profile at the end, the runout (L∞ − L0)/L0 with L∞ the last bin of the
-/// deposit at least one spacing thick (`a<a>_runout`), the final height H∞/L0
+/// at the end, the runout (L∞ − L0)/L0 with L∞ the deposit's front ([`deposit_front`]:
+/// its farthest particle, `a<a>_runout`), the final height H∞/L0 from the surface profile
 /// (`a<a>_height`), each against its scaling law (`..._law`, `..._rel_error`), and the
 /// deposit angle (least-squares slope of the surface where it is between 20 % and 80 % of
 /// H∞, `a<a>_deposit_angle_deg`) against atan μ_s (`a<a>_deposit_angle_rel_error`); the
@@ -29,6 +29,28 @@ pub struct GranularCollapse {
     pub runout_law: Vec<(f64, f64, f64)>,
     /// Height law H∞/L0 = c a^e, by pieces `(a_max, c, e)`.
     pub height_law: Vec<(f64, f64, f64)>,
+}
+
+/// The front of the deposit [m]: walking out from the back wall along the particles in order of
+/// x, the last one before a gap wider than two spacings, plus half a spacing (a grain thrown
+/// clear of the deposit is not its front); `None` without particles.
+///
+/// Read from the particles, not from a surface profile's bins, so that the runout is continuous
+/// in the flow: it was the last 0.2 L0 bin whose surface stood one spacing above the floor,
+/// which moved in steps of 8 % of the a = 2 runout and hung on whether the single row at the
+/// toe, whose nominal surface is exactly one spacing, had settled a fraction of a spacing into
+/// the floor's particles. The scaling laws' L∞ is the deposit's extent (Lube et al. 2005).
+fn deposit_front(mut x: Vec<f64>, back_wall_x: f64, l0: f64) -> Option<f64> {
+    x.retain(|x| x.is_finite() && *x >= back_wall_x);
+    x.sort_by(f64::total_cmp);
+    let mut front = *x.first()?;
+    for &next in &x[1..] {
+        if next - front > 2.0 * l0 {
+            break;
+        }
+        front = next;
+    }
+    Some(front + 0.5 * l0)
 }
 
 /// The value of a piecewise power law `(a_max, c, e)` at a.
@@ -101,16 +123,14 @@ impl GranularCollapse {
             values.insert(format!("{label}_diverged"), 1.0);
             return Ok(None);
         };
-        // The deposit: bins from the wall on while at least one spacing thick.
-        let deposit: Vec<(f64, f64)> = profile
-            .x
-            .iter()
-            .copied()
-            .zip(profile.free_surface.iter().copied())
-            .take_while(|p| p.1.is_finite() && p.1 >= l0)
-            .collect();
-        let (Some(last), false) = (deposit.last(), deposit.is_empty()) else { return Ok(None) };
-        let front = last.0 + 0.5 * (profile.x.get(1).unwrap_or(&0.0) - profile.x[0]);
+        let fluid_x: Vec<f64> = {
+            let p = &o.simulation.particles;
+            (0..p.len()).filter(|&i| p.kind[i] == Kind::Fluid).map(|i| p.position[i].x).collect()
+        };
+        let Some(front) = deposit_front(fluid_x, *back_wall_x, l0) else { return Ok(None) };
+        // The deposit's surface: the profile's bins up to the front.
+        let deposit: Vec<(f64, f64)> =
+            profile.x.iter().copied().zip(profile.free_surface.iter().copied()).take_while(|p| p.0 < front).collect();
         let runout = (front - back_wall_x - column_width) / column_width;
         let height = deposit.iter().map(|p| p.1).fold(0.0, f64::max);
         let (runout_law_value, height_law_value) = (law(runout_law, a), law(height_law, a));
@@ -136,5 +156,27 @@ impl GranularCollapse {
         let kinetic = o.series.kinetic_energy.last().copied().unwrap_or(f64::NAN);
         values.insert(format!("{label}_final_rms_speed"), (2.0 * kinetic / mass).sqrt());
         Ok(Some(runout))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::deposit_front;
+
+    #[test]
+    fn the_front_is_the_last_particle_of_the_deposit_not_a_grain_thrown_clear() {
+        let l0 = 0.01;
+        // A deposit from the wall to 0.245 m in rows one spacing apart, a grain 3 spacings ahead.
+        let mut x: Vec<f64> = (0..25).map(|k| 0.005 + k as f64 * l0).collect();
+        x.push(0.245 + 3.0 * l0);
+        x.reverse();
+        let front = deposit_front(x.clone(), 0.0, l0).unwrap();
+        assert!((front - 0.25).abs() < 1e-12, "{front}");
+        // Gaps of two spacings or less are still the deposit: a grain between them joins the
+        // far one to it.
+        x.push(0.245 + 1.5 * l0);
+        let front = deposit_front(x, 0.0, l0).unwrap();
+        assert!((front - (0.25 + 3.0 * l0)).abs() < 1e-12, "{front}");
+        assert_eq!(deposit_front(vec![], 0.0, l0), None);
     }
 }

@@ -80,6 +80,22 @@ pub enum ViscousSolver {
         /// over a neighbourhood as a particle's gradient is.
         #[serde(default)]
         law_per_pair: bool,
+        /// Normalise the viscous Laplacian by each particle's own second moment
+        /// `S_i = Σ_j w_ij r_ij²` (a pair by the mean of its two `1/S`) instead of the
+        /// lattice's `λ n0` (default false). The two agree on the lattice interior; on a
+        /// disordered arrangement the plain MPS Laplacian, normalised by the lattice, is off by
+        /// `S_i / (λ n0)` for a quadratic field, where the local normalisation is exact for
+        /// any arrangement symmetric about the particle.
+        ///
+        /// Measured (issue 14, session 29) on the 26° incline at l0 1.25 mm (PPE, own step):
+        /// the layer flows as a lattice, rows sliding, at 0.97 of Bagnold by 3 s under both;
+        /// then its lower half disorders. Plain, by 4.5 s the disordered rows stand on
+        /// 0.75–0.86 of Bagnold's viscosity and run at 1.12–1.21 of its speed (the runaway
+        /// that grows as the spacing falls, see the incline's case); locally normalised, at
+        /// 1.00–1.03 with the velocity noise a third as large. Not yet the default: its quick
+        /// and full studies are still to run.
+        #[serde(default)]
+        local_normalisation: bool,
     },
 }
 
@@ -93,6 +109,8 @@ fn default_true() -> bool {
 #[derive(Debug, Default)]
 pub(crate) struct ImplicitViscosity {
     system: BlockedCg<Vec2>,
+    /// The local second moments of `ViscousSystem::local_normalisation`.
+    second_moment: Vec<Real>,
 }
 
 /// What the caller provides for one solve.
@@ -114,6 +132,9 @@ pub(crate) struct ViscousSystem<'a, W: Weight> {
     /// `None` for a pair: the harmonic mean of the particles' viscosities. Symmetric in `i`
     /// and `j`.
     pub pair_viscosity: Option<&'a (dyn Fn(usize, usize, Vec2) -> Option<Real> + Sync)>,
+    /// Normalise each pair by its particles' own second moments `Σ_j w_ij r_ij²` instead of the
+    /// lattice's `λ n0` (see `ViscousSolver::Implicit::local_normalisation`).
+    pub local_normalisation: bool,
 }
 
 impl ImplicitViscosity {
@@ -142,6 +163,15 @@ impl ImplicitViscosity {
         let (mu, fluid, rho, ghost) = (system.viscosity, system.fluid, system.density, system.wall_velocity);
         let compression = system.compression;
         let pair_viscosity = system.pair_viscosity;
+        // The local second moments Σ_j w_ij r_ij² (λ n0 on the lattice interior), if asked for.
+        let mut second_moment = std::mem::take(&mut self.second_moment);
+        second_moment.clear();
+        if system.local_normalisation {
+            second_moment.resize(n, 0.0);
+            silt_operators::second_moment(s, &mut second_moment);
+        }
+        let local = (!second_moment.is_empty()).then_some(second_moment.as_slice());
+        let lattice_moment = s.reference.lambda * n0;
         self.system.assemble(n, |i, pairs| {
             if !fluid[i] {
                 return (1.0, u_hat[i]);
@@ -151,6 +181,11 @@ impl ImplicitViscosity {
             s.for_each_pair(i, |j, x_ij, _, w| {
                 // Times 1 without a compression weight: the same bits as the plain term.
                 let w = w * (factor_i * compression_factor(compression, n0, j));
+                // The lattice's λ n0 over the pair's mean local one: 1 on the lattice interior.
+                let w = match local {
+                    Some(m2) => w * (0.5 * lattice_moment * (1.0 / m2[i] + 1.0 / m2[j])),
+                    None => w,
+                };
                 if fluid[j] {
                     let own = pair_viscosity.and_then(|f| f(i, j, x_ij));
                     let c = match own {
@@ -174,6 +209,7 @@ impl ImplicitViscosity {
             });
             (rho[i] + sum, u_hat[i] * rho[i] + walls)
         });
+        self.second_moment = second_moment;
     }
 }
 
@@ -225,6 +261,7 @@ mod tests {
             dt,
             order: search.cell_columns(),
             pair_viscosity: None,
+            local_normalisation: false,
         };
         let mut u = u_hat.clone();
         let mut solver = ImplicitViscosity::default();

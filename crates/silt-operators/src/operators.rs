@@ -459,6 +459,18 @@ pub fn strain_rate_corrected<W: Weight>(stencil: &Stencil<'_, W>, velocity: &[Ve
     });
 }
 
+/// The second moment `S_i = Σ_j w_ij r_ij²` [m²] of each particle's neighbourhood: `λ n0` on
+/// the lattice interior. A Laplacian normalised by it, `(2d/S_i) Σ_j (φ_j − φ_i) w_ij`, is exact
+/// for a quadratic field on any arrangement symmetric about the particle, where the MPS one,
+/// normalised by the lattice's `λ n0`, is off by `S_i/(λ n0)`.
+pub fn second_moment<W: Weight>(stencil: &Stencil<'_, W>, out: &mut [Real]) {
+    rows(out, |i| {
+        let mut sum = 0.0;
+        stencil.for_each_pair(i, |_, _, r2, w| sum += w * r2);
+        sum
+    });
+}
+
 /// Divergence `⟨∇·u⟩_i = (d/n0) Σ_j (u_j − u_i)·x_ij w_ij / r²` [1/s].
 pub fn divergence<W: Weight>(stencil: &Stencil<'_, W>, velocity: &[Vec2], out: &mut [Real]) {
     let scale = DIM_REAL / stencil.reference.n0;
@@ -501,6 +513,34 @@ mod tests {
         let mut list = NeighbourList::new();
         search.build(&positions, &mut list);
         Lattice { positions, interior, list, spacing }
+    }
+
+    #[test]
+    fn the_locally_normalised_laplacian_is_exact_on_a_stretched_lattice() {
+        // A lattice 3 % wider than the reference spacing: the MPS Laplacian of r² (exactly 4)
+        // reads S/(λ n0) times 4; normalised by the local second moment it reads 4.
+        for w in kernels(L0) {
+            let lat = lattice(12, 1.03 * L0, w.influence_radius() * 1.2);
+            let s = Stencil { reference: Reference::from_lattice(&w, L0), ..stencil(&lat, w) };
+            let field: Vec<Real> = lat.positions.iter().map(|x| x.norm_squared()).collect();
+            let (mut plain, mut moment) = (vec![0.0; field.len()], vec![0.0; field.len()]);
+            laplacian(&s, &field, &mut plain);
+            second_moment(&s, &mut moment);
+            let lattice_moment = s.reference.lambda * s.reference.n0;
+            for &i in &lat.interior {
+                let local = plain[i] * lattice_moment / moment[i];
+                assert!((local - 4.0).abs() < 1e-9, "{w:?}: {local}");
+                assert!((plain[i] - 4.0).abs() > 0.02, "{w:?}: the plain one reads {}", plain[i]);
+            }
+            // On the reference lattice the two normalisations agree.
+            let lat = lattice(12, L0, w.influence_radius() * 1.2);
+            let s = stencil(&lat, w);
+            let mut moment = vec![0.0; lat.positions.len()];
+            second_moment(&s, &mut moment);
+            for &i in &lat.interior {
+                assert!((moment[i] / (s.reference.lambda * s.reference.n0) - 1.0).abs() < 1e-12, "{w:?}");
+            }
+        }
     }
 
     /// A reproducible source of numbers uniform in [−0.5, 0.5) (a linear congruential generator).

@@ -103,12 +103,15 @@ impl Scene {
         match (self.physics.viscosity, self.physics.viscous_solver) {
             (false, _) => modules.push("viscous term: off".into()),
             (true, silt_coupling::ViscousSolver::Explicit) => modules.push("viscous term: explicit".into()),
-            (true, silt_coupling::ViscousSolver::Implicit { law_per_pair, .. }) => {
-                modules.push(if law_per_pair && !flow_dependent.is_empty() {
-                    "viscous term: implicit, strain-rate law per pair".into()
-                } else {
-                    "viscous term: implicit".into()
-                });
+            (true, silt_coupling::ViscousSolver::Implicit { law_per_pair, local_normalisation, .. }) => {
+                let mut module = String::from("viscous term: implicit");
+                if law_per_pair && !flow_dependent.is_empty() {
+                    module.push_str(", strain-rate law per pair");
+                }
+                if local_normalisation {
+                    module.push_str(", locally normalised");
+                }
+                modules.push(module);
                 if flow_dependent.is_empty()
                     && self.fluids.iter().enumerate().all(|(k, f)| !used(k) || f.rheology.max_viscosity() < 1.0)
                 {

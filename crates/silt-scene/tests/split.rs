@@ -133,14 +133,16 @@ fn the_landslide_split_over_ranks_is_bit_identical() {
 #[test]
 fn a_long_implicit_solve_split_over_ranks_is_bit_identical() {
     // Both pair treatments of the sediment's law: the harmonic mean (the default) and the law
-    // per pair, whose pairs read the halo's velocity gradients.
-    for law_per_pair in [false, true] {
+    // per pair, whose pairs read the halo's velocity gradients; and the local normalisation,
+    // whose pairs read the halo's second moments.
+    for (law_per_pair, local_normalisation) in [(false, false), (true, false), (false, true)] {
         let mut scene = scene("submarine_landslide.ron", 0.03);
         scene.physics.viscous_solver = silt_coupling::ViscousSolver::Implicit {
             tolerance: 1e-12,
             max_iterations: 500,
             balanced: true,
             law_per_pair,
+            local_normalisation,
         };
         for fluid in &mut scene.fluids {
             if let silt_rheology::Material::Newtonian(water) = &mut fluid.rheology {
@@ -152,7 +154,9 @@ fn a_long_implicit_solve_split_over_ranks_is_bit_identical() {
         let halo = scene.build().unwrap().simulation.split_over(Box::new(silt_parallel::OneProcess)).unwrap();
         let halo_columns = halo.split().unwrap().halo_columns();
         assert!(iterations > 2 * halo_columns, "{iterations} iterations, {halo_columns} halo columns");
-        let label = format!("submarine_landslide.ron (viscous water, law per pair {law_per_pair})");
+        let label = format!(
+            "submarine_landslide.ron (viscous water, law per pair {law_per_pair}, local normalisation {local_normalisation})"
+        );
         compare_scene(&label, &scene, 60, &[2], false);
     }
 }

@@ -122,6 +122,8 @@ const PORE_MAX_ITERATIONS: usize = 1000;
 struct ImplicitStage {
     tolerance: Real,
     max_iterations: usize,
+    /// See `ViscousSolver::Implicit::local_normalisation`.
+    local_normalisation: bool,
     /// Whether the solve takes the velocity the last pressure leaves (see
     /// `ViscousSolver::Implicit::balanced`; false where the predictor carries it already).
     balanced: bool,
@@ -239,14 +241,17 @@ impl Modules {
             .then(PairStage::default),
         });
         let implicit_viscosity = match params.viscous_solver {
-            ViscousSolver::Implicit { tolerance, max_iterations, balanced, .. } if modules => Some(ImplicitStage {
-                tolerance,
-                max_iterations,
-                balanced: balanced && params.splitting.predictor_share() < 1.0,
-                solver: ImplicitViscosity::default(),
-                held_back: Vec::new(),
-                raw: Vec::new(),
-            }),
+            ViscousSolver::Implicit { tolerance, max_iterations, balanced, local_normalisation, .. } if modules => {
+                Some(ImplicitStage {
+                    tolerance,
+                    max_iterations,
+                    local_normalisation,
+                    balanced: balanced && params.splitting.predictor_share() < 1.0,
+                    solver: ImplicitViscosity::default(),
+                    held_back: Vec::new(),
+                    raw: Vec::new(),
+                })
+            }
             _ => None,
         };
         let artificial_viscosity = params.artificial_viscosity.map(|av| ArtificialStage {
@@ -730,6 +735,7 @@ impl Simulation {
                     pair_viscosity: pair_law
                         .as_ref()
                         .map(|f| f as &(dyn Fn(usize, usize, Vec2) -> Option<Real> + Sync)),
+                    local_normalisation: stage.local_normalisation,
                 };
                 let split = self.split.as_mut();
                 let iterations =

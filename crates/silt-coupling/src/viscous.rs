@@ -73,9 +73,9 @@ pub enum ViscousSolver {
         /// 2.5 / 1.25 mm, each run at its own flow-CFL step since the step's floor is a speed,
         /// `TimeStepLimits::flow_speed_floor`) reads at 24° 5.7 / 2.9 / 15.0 % per pair (surface
         /// 1.08 of Bagnold at 1.25 mm) against 6.4 / 3.4 / 2.5 % harmonic, and at 26°
-        /// 4.6 / 24.3 / 47 % against 6.9 / 17.3 / 29 % (the 2.5 mm run held to 10 s). One 1.25 mm run outside the study (`silt run
-        /// --spacing 0.00125`, the scene's five-digit gravity in place of the study's tilt of
-        /// |g|) read 3.0 % per pair: at that spacing the law per pair is not robust, where the
+        /// 4.6 / 24.3 / 47 % against 6.9 / 17.3 / 29 % (the 2.5 mm run held to 10 s). One
+        /// 1.25 mm run outside the study (`silt run --spacing 0.00125`, the scene's five-digit
+        /// gravity in place of the study's tilt of |g|) read 3.0 % per pair: at that spacing the law per pair is not robust, where the
         /// harmonic mean read 2.5 % both ways. The pair's difference quotient is not averaged
         /// over a neighbourhood as a particle's gradient is.
         #[serde(default)]

@@ -206,10 +206,9 @@ impl Scene {
                 let mut physics = self.physics.clone();
                 physics.artificial_viscosity = crate::ArtificialViscosity::Off;
                 // Without a sound speed, nothing limits Δt while the fluid is still at rest but
-                // the body force; cap it by the CFL number on the flow speed the WC scene
-                // expected (c0 = 10 |u|max).
-                // The floor is a speed, not a step, so that a copy at another spacing
-                // (`with_particle_spacing`, in either order) keeps its own CFL number.
+                // the body force: floor the flow CFL limit's speed at the one the WC scene
+                // expected (c0 = 10 |u|max). A speed, not a step, so that a copy at another
+                // spacing (`with_particle_spacing`, in either order) keeps its own CFL number.
                 let mut time_step = self.time_step;
                 if time_step.max_dt.is_none() && time_step.flow_speed_floor.is_none() {
                     time_step.flow_speed_floor = Some(wc.sound_speed.value() * silt_pressure::DERIVED_MACH);

@@ -92,7 +92,8 @@ pub enum ViscousSolver {
         /// then its lower half disorders. Plain, by 4.5 s the disordered rows stand on
         /// 0.75–0.86 of Bagnold's viscosity and run at 1.12–1.21 of its speed (the runaway
         /// that grows as the spacing falls, see the incline's case); locally normalised, at
-        /// 1.00–1.03 with the velocity noise a third as large. Not yet the default: its quick
+        /// 1.00–1.04 with the velocity noise a third as large (a wall pair takes the fluid
+        /// particle's own moment). Not yet the default: its quick
         /// and full studies are still to run.
         #[serde(default)]
         local_normalisation: bool,
@@ -181,9 +182,12 @@ impl ImplicitViscosity {
             s.for_each_pair(i, |j, x_ij, _, w| {
                 // Times 1 without a compression weight: the same bits as the plain term.
                 let w = w * (factor_i * compression_factor(compression, n0, j));
-                // The lattice's λ n0 over the pair's mean local one: 1 on the lattice interior.
+                // The lattice's λ n0 over the pair's mean local one (1 on the lattice interior);
+                // a wall pair belongs to row i alone (no symmetry to keep) and takes i's, since
+                // the outer wall layers' own neighbourhoods are cut by the wall's thickness.
                 let w = match local {
-                    Some(m2) => w * (0.5 * lattice_moment * (1.0 / m2[i] + 1.0 / m2[j])),
+                    Some(m2) if fluid[j] => w * (0.5 * lattice_moment * (1.0 / m2[i] + 1.0 / m2[j])),
+                    Some(m2) => w * (lattice_moment / m2[i]),
                     None => w,
                 };
                 if fluid[j] {

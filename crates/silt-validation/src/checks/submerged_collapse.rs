@@ -30,8 +30,11 @@ use std::path::{Path, PathBuf};
 ///   it (`t90_s`, `reference_t90_s`, `t90_rel_error`);
 /// - the base's excess pore pressure (each `PorePressure` probe against the measured series):
 ///   `<label>_pore_pressure_extremum_pa` (the value farthest from 0, signed) and its measured
-///   counterpart, `<label>_pore_pressure_sign_right` (1 when both have the same sign) and
-///   `<label>_pore_pressure_rms_over_extremum`;
+///   counterpart, `<label>_pore_pressure_sign_right` (1 when both have the same sign),
+///   `<label>_pore_pressure_rms_over_extremum`, and the simulated extremum within the measured
+///   record's time span, `<label>_pore_pressure_extremum_over_record_pa` (the record starts
+///   after 1.1 s, when the loose column's simulated peak is long past: the whole run's extremum
+///   compares a value the experiment did not record);
 /// - with `other_case`, `runout_over_other` (this run's final runout over that case's, in the
 ///   same validation, same method);
 /// - with `repeats`, the case's run is repeated with each of those reorder intervals (the order
@@ -84,6 +87,12 @@ fn thick_until(profile: &[(f64, f64)], thickness: f64) -> f64 {
 /// The value of `series` farthest from zero, signed (NaN when empty).
 fn extremum(series: &[(f64, f64)]) -> f64 {
     series.iter().map(|p| p.1).fold(f64::NAN, |best, v| if best.is_nan() || v.abs() > best.abs() { v } else { best })
+}
+
+/// The value of `series` farthest from zero over `start ≤ t ≤ end`, signed (NaN when none).
+fn extremum_within(series: &[(f64, f64)], start: f64, end: f64) -> f64 {
+    let inside: Vec<(f64, f64)> = series.iter().copied().filter(|p| p.0 >= start && p.0 <= end).collect();
+    extremum(&inside)
 }
 
 /// The final runout L∞ − L0 and the time to 90 % of it, simulated and measured.
@@ -338,6 +347,8 @@ impl CheckKind for SubmergedCollapse {
             );
         } else {
             let reference_extremum = extremum(&measured_pressure);
+            let record_start = measured_pressure.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+            let record_end = measured_pressure.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
             let mut lines = vec![dots("Rondon et al. (2011)", measured_pressure.clone())];
             for (label, probe) in &self.pore_probes {
                 let Some(values_of) = series.values.get(*probe) else { continue };
@@ -345,6 +356,10 @@ impl CheckKind for SubmergedCollapse {
                 let ours = extremum(&simulated);
                 values.insert(format!("{label}_pore_pressure_extremum_pa"), ours);
                 values.insert(format!("{label}_reference_pore_pressure_extremum_pa"), reference_extremum);
+                values.insert(
+                    format!("{label}_pore_pressure_extremum_over_record_pa"),
+                    extremum_within(&simulated, record_start, record_end),
+                );
                 let right = ours.signum() == reference_extremum.signum() && ours != 0.0;
                 values.insert(format!("{label}_pore_pressure_sign_right"), if right { 1.0 } else { 0.0 });
                 let (rms, _) = metrics::rms_difference(&simulated, &measured_pressure);
@@ -384,5 +399,21 @@ impl CheckKind for SubmergedCollapse {
             }
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_extremum_over_the_record_leaves_out_what_came_before_it() {
+        // A peak of 280 Pa at 0.1 s, then a plateau near 140 Pa; the record runs from 1.1 s.
+        let simulated = [(0.1, 280.0), (0.5, 200.0), (1.0, 150.0), (1.2, 141.0), (2.0, 120.0), (9.0, -5.0)];
+        assert_eq!(extremum(&simulated), 280.0);
+        assert_eq!(extremum_within(&simulated, 1.127, 8.0), 141.0);
+        // Suction keeps its sign; an empty window is NaN, not 0.
+        assert_eq!(extremum_within(&[(1.5, -90.0), (2.0, -120.0), (3.0, 40.0)], 1.0, 4.0), -120.0);
+        assert!(extremum_within(&simulated, 20.0, 30.0).is_nan());
     }
 }

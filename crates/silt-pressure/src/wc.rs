@@ -97,6 +97,18 @@ pub enum WallPressure {
     /// lattice: in the hydrostatic tank the wall row reads about 5 % of ρgH low and the
     /// fluid's bottom rows carry a row-alternating pressure of ±4–5 % that the pressure
     /// gradient does not see, which the extrapolated wall removes.)
+    ///
+    /// With the artificial viscosity doubled as well (0.05 → 0.1 in every WC case that has it;
+    /// session 32) the tank's noise is 0.36 % and the two-layer order 3.1, the Lobovsky means
+    /// after arrival 7.9 / 0.6 % off, but the arrival 3.8 % late, the dam-break front speed 2.6 %
+    /// slow [0.8 %] and the granular a = 2 height still 20 % low: two targets lost for three.
+    /// Where the tank's motion starts (frames at 0.1 s, the ramp's start): the wall particle
+    /// level with the top fluid row takes a positive pressure (3.9 Pa where that row has 0) by
+    /// the hydrostatic step from the rows below, whose pressure is not hydrostatic (the top rows
+    /// of an equation of state on a number density read 0, then high); at one spacing that wall
+    /// particle pushes the corner's surface particle as hard as the diagonal ones do, about 7 % of
+    /// its weight sideways (1 % on the number-density wall). Pressures taken at the mirror point
+    /// across the wall instead (a test on the tank) remove that bias but not the noise (1.0 %).
     Extrapolated,
     /// From the wall particle's own number density through the equation of state, as for fluid
     /// (the plain MPS wall; the default): it reads low where the fluid beside it is thin or

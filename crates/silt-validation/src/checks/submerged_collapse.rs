@@ -86,13 +86,16 @@ fn thick_until(profile: &[(f64, f64)], thickness: f64) -> f64 {
 
 /// The value of `series` farthest from zero, signed (NaN when empty).
 fn extremum(series: &[(f64, f64)]) -> f64 {
-    series.iter().map(|p| p.1).fold(f64::NAN, |best, v| if best.is_nan() || v.abs() > best.abs() { v } else { best })
+    extremum_within(series, f64::NEG_INFINITY, f64::INFINITY)
 }
 
 /// The value of `series` farthest from zero over `start ≤ t ≤ end`, signed (NaN when none).
 fn extremum_within(series: &[(f64, f64)], start: f64, end: f64) -> f64 {
-    let inside: Vec<(f64, f64)> = series.iter().copied().filter(|p| p.0 >= start && p.0 <= end).collect();
-    extremum(&inside)
+    series
+        .iter()
+        .filter(|p| p.0 >= start && p.0 <= end)
+        .map(|p| p.1)
+        .fold(f64::NAN, |best, v| if best.is_nan() || v.abs() > best.abs() { v } else { best })
 }
 
 /// The final runout L∞ − L0 and the time to 90 % of it, simulated and measured.

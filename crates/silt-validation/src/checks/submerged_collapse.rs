@@ -86,16 +86,7 @@ fn thick_until(profile: &[(f64, f64)], thickness: f64) -> f64 {
 
 /// The value of `series` farthest from zero, signed (NaN when empty).
 fn extremum(series: &[(f64, f64)]) -> f64 {
-    extremum_within(series, f64::NEG_INFINITY, f64::INFINITY)
-}
-
-/// The value of `series` farthest from zero over `start ≤ t ≤ end`, signed (NaN when none).
-fn extremum_within(series: &[(f64, f64)], start: f64, end: f64) -> f64 {
-    series
-        .iter()
-        .filter(|p| p.0 >= start && p.0 <= end)
-        .map(|p| p.1)
-        .fold(f64::NAN, |best, v| if best.is_nan() || v.abs() > best.abs() { v } else { best })
+    series.iter().map(|p| p.1).fold(f64::NAN, |best, v| if best.is_nan() || v.abs() > best.abs() { v } else { best })
 }
 
 /// The final runout L∞ − L0 and the time to 90 % of it, simulated and measured.
@@ -361,7 +352,7 @@ impl CheckKind for SubmergedCollapse {
                 values.insert(format!("{label}_reference_pore_pressure_extremum_pa"), reference_extremum);
                 values.insert(
                     format!("{label}_pore_pressure_extremum_over_record_pa"),
-                    extremum_within(&simulated, record_start, record_end),
+                    extremum(&metrics::window(&simulated, record_start, record_end)),
                 );
                 let right = ours.signum() == reference_extremum.signum() && ours != 0.0;
                 values.insert(format!("{label}_pore_pressure_sign_right"), if right { 1.0 } else { 0.0 });
@@ -414,9 +405,9 @@ mod tests {
         // A peak of 280 Pa at 0.1 s, then a plateau near 140 Pa; the record runs from 1.1 s.
         let simulated = [(0.1, 280.0), (0.5, 200.0), (1.0, 150.0), (1.2, 141.0), (2.0, 120.0), (9.0, -5.0)];
         assert_eq!(extremum(&simulated), 280.0);
-        assert_eq!(extremum_within(&simulated, 1.127, 8.0), 141.0);
+        assert_eq!(extremum(&metrics::window(&simulated, 1.127, 8.0)), 141.0);
         // Suction keeps its sign; an empty window is NaN, not 0.
-        assert_eq!(extremum_within(&[(1.5, -90.0), (2.0, -120.0), (3.0, 40.0)], 1.0, 4.0), -120.0);
-        assert!(extremum_within(&simulated, 20.0, 30.0).is_nan());
+        assert_eq!(extremum(&metrics::window(&[(1.5, -90.0), (2.0, -120.0), (3.0, 40.0)], 1.0, 4.0)), -120.0);
+        assert!(extremum(&metrics::window(&simulated, 20.0, 30.0)).is_nan());
     }
 }

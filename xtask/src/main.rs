@@ -1,7 +1,8 @@
 //! `cargo xtask`: the project's tasks.
 //!
-//! - `validate [--quick | --full] [--case NAME] [--report DIR] [--method wc|ppe] [--bless]`: runs the validation cases
-//!   under both pressure methods (or the given ones), writes `DIR/validation.json` and
+//! - `validate [--quick | --full] [--case NAME] [--report DIR] [--method wc|ppe] [--bless]
+//!   [--jobs N]`: runs the validation cases, N at a time (default one per core, each on one
+//!   thread), under both pressure methods (or the given ones), writes `DIR/validation.json` and
 //!   `DIR/validation.md`, exits 1 when a metric misses its tolerance.
 //! - `stability [--quick] [--report DIR] [--sweep NAME]`: the stability maps of both pressure
 //!   methods (`DIR/stability.json`, `stability.md`, `stability_<sweep>.png/.svg`).
@@ -61,6 +62,14 @@ enum Task {
         /// a change of results is intended.
         #[arg(long, requires = "quick")]
         bless: bool,
+        /// Run this many cases at once, each on its share of the cores (default: one job per
+        /// core, or per RAYON_NUM_THREADS, each run on one thread, which on two cores takes half the time of one job on
+        /// both: a small case's steps are too short to split over threads). A run's results do
+        /// not depend on its thread count, so every figure and golden is the same whatever
+        /// `--jobs`; the wall times, and the costs a `--bless` keeps in
+        /// validation/accuracy_cost.json, are of the threads each run had (in the report).
+        #[arg(long)]
+        jobs: Option<usize>,
     },
     /// Sweep the time step, sound speed, density ratio and viscosity cap with each pressure
     /// method; classify every run stable, noisy or diverged; write the maps (PNG, SVG) and
@@ -140,7 +149,14 @@ fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
 }
 
-fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Method>, bless: bool) -> ExitCode {
+fn validate(
+    quick: bool,
+    cases: Vec<String>,
+    report: PathBuf,
+    methods: Vec<Method>,
+    bless: bool,
+    jobs: Option<usize>,
+) -> ExitCode {
     let root = workspace_root();
     // A summary of some cases only would drop the others from the kept copy.
     let partial = !cases.is_empty() || !methods.is_empty();
@@ -155,49 +171,25 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Metho
     } else {
         cases
     };
+    // One job per thread of the global pool: RAYON_NUM_THREADS bounds the whole validation.
+    let jobs = jobs.unwrap_or_else(rayon::current_num_threads).max(1);
     let options = ValidateOptions {
         root: root.clone(),
         quick,
         report_dir: report.clone(),
-        progress: true,
+        // Several bars at once would overwrite one another.
+        progress: jobs == 1,
         particle_spacing: None,
         bless,
     };
-    let mut records = Vec::new();
     let methods = if methods.is_empty() { Method::ALL.to_vec() } else { methods };
-    for (name, method) in names.iter().flat_map(|n| methods.iter().map(move |m| (n, *m))) {
-        eprintln!("validate: {name} [{method}]{}", if quick { " (quick)" } else { "" });
-        match silt_validation::run_case_with(name, Some(method), &options) {
-            Ok(r) => {
-                for (metric, value) in &r.metrics {
-                    let tol = match (r.tolerances.get(metric), r.targets.get(metric)) {
-                        (Some(t), Some(target)) => format!(" (tolerance {t}; {})", target.describe(*value)),
-                        (Some(t), None) => format!(" (tolerance {t})"),
-                        (None, Some(t)) => {
-                            format!(" ({})", t.describe(*value))
-                        }
-                        (None, None) => String::new(),
-                    };
-                    eprintln!("  {metric:<36} {value:>10.4}{tol}");
-                }
-                if let (Some(target), false) = (r.targets.get("observed_order"), r.resolution.is_empty()) {
-                    let order = r.observed_order();
-                    eprintln!("  {:<36} {order:>10.4} ({})", "observed_order", target.describe(order));
-                }
-                if let (Status::NotRun, Some(note)) = (r.status, &r.note) {
-                    eprintln!("  {note}");
-                }
-                let verdict =
-                    if r.status == Status::Diverged { "DIVERGED".to_string() } else { r.verdict().to_string() };
-                eprintln!("  {name} [{}] {verdict} in {:.1} s", r.method, r.wall_seconds);
-                records.push(r);
-            }
-            Err(e) => {
-                eprintln!("error: case {name}: {e}");
-                return ExitCode::from(2);
-            }
+    let records = match run_cases(&names, &methods, &options, jobs) {
+        Ok(records) => records,
+        Err((name, e)) => {
+            eprintln!("error: case {name}: {e}");
+            return ExitCode::from(2);
         }
-    }
+    };
     if let Err(e) = silt_validation::write_reports(&report, &records) {
         eprintln!("error: cannot write the report in {}: {e}", report.display());
         return ExitCode::from(2);
@@ -229,6 +221,95 @@ fn validate(quick: bool, cases: Vec<String>, report: PathBuf, methods: Vec<Metho
     let skipped = if skipped > 0 { format!(", {skipped} skipped") } else { String::new() };
     println!("validation: {passed} passed, {failed} failed{skipped}");
     if failed == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) }
+}
+
+/// Runs every case of `names` with each of `methods` on `jobs` workers, each in a rayon pool of
+/// its share of the cores, printing each run's figures as one block when it ends; the records
+/// come back in the order of `names`, then `methods`. A case's methods run one after the other
+/// on one worker, in order, since a later method's check compares with the earlier one's output
+/// (`wc_difference_*`). The first error stops the workers from starting further cases.
+fn run_cases(
+    names: &[String],
+    methods: &[Method],
+    options: &ValidateOptions,
+    jobs: usize,
+) -> Result<Vec<silt_validation::Record>, (String, String)> {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let quick = if options.quick { " (quick)" } else { "" };
+    let threads = (rayon::current_num_threads() / jobs).max(1);
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let results: Mutex<Vec<Vec<silt_validation::Record>>> = Mutex::new(vec![Vec::new(); names.len()]);
+    let failure = Mutex::new(None);
+    let fail = |name: &str, message: String| {
+        stop.store(true, Ordering::SeqCst);
+        failure.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert((name.to_string(), message));
+    };
+    let worker = || {
+        let pool = match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+            Ok(pool) => pool,
+            Err(e) => return fail("(every case)", format!("cannot start a thread pool: {e}")),
+        };
+        while !stop.load(Ordering::SeqCst) {
+            let k = next.fetch_add(1, Ordering::SeqCst);
+            let Some(name) = names.get(k) else { break };
+            let mut records = Vec::new();
+            for method in methods {
+                if jobs == 1 {
+                    eprintln!("validate: {name} [{method}]{quick}");
+                }
+                match pool.install(|| silt_validation::run_case_with(name, Some(*method), options)) {
+                    Ok(r) => {
+                        let header =
+                            if jobs == 1 { String::new() } else { format!("validate: {name} [{method}]{quick}\n") };
+                        eprint!("{header}{}", describe(name, &r));
+                        records.push(r);
+                    }
+                    Err(e) => return fail(name, e.to_string()),
+                }
+            }
+            results.lock().unwrap_or_else(|p| p.into_inner())[k] = records;
+        }
+    };
+    if jobs == 1 {
+        worker();
+    } else {
+        std::thread::scope(|scope| {
+            for _ in 0..jobs.min(names.len()) {
+                scope.spawn(worker);
+            }
+        });
+    }
+    if let Some(failure) = failure.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(failure);
+    }
+    Ok(results.into_inner().unwrap_or_else(|p| p.into_inner()).into_iter().flatten().collect())
+}
+
+/// A finished case's metrics against their tolerances and targets, and its verdict, a line each.
+fn describe(name: &str, r: &silt_validation::Record) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    for (metric, value) in &r.metrics {
+        let tol = match (r.tolerances.get(metric), r.targets.get(metric)) {
+            (Some(t), Some(target)) => format!(" (tolerance {t}; {})", target.describe(*value)),
+            (Some(t), None) => format!(" (tolerance {t})"),
+            (None, Some(t)) => format!(" ({})", t.describe(*value)),
+            (None, None) => String::new(),
+        };
+        let _ = writeln!(out, "  {metric:<36} {value:>10.4}{tol}");
+    }
+    if let (Some(target), false) = (r.targets.get("observed_order"), r.resolution.is_empty()) {
+        let order = r.observed_order();
+        let _ = writeln!(out, "  {:<36} {order:>10.4} ({})", "observed_order", target.describe(order));
+    }
+    if let (Status::NotRun, Some(note)) = (r.status, &r.note) {
+        let _ = writeln!(out, "  {note}");
+    }
+    let verdict = if r.status == Status::Diverged { "DIVERGED".to_string() } else { r.verdict().to_string() };
+    let _ = writeln!(out, "  {name} [{}] {verdict} in {:.1} s", r.method, r.wall_seconds);
+    out
 }
 
 fn stability(quick: bool, report: PathBuf, only: Vec<String>) -> ExitCode {
@@ -495,7 +576,9 @@ fn main() -> ExitCode {
     // As in the CLI: faer sequential, rayon for the particle loops.
     faer::set_global_parallelism(faer::Par::Seq);
     match Cli::parse().command {
-        Task::Validate { quick, full: _, case, report, method, bless } => validate(quick, case, report, method, bless),
+        Task::Validate { quick, full: _, case, report, method, bless, jobs } => {
+            validate(quick, case, report, method, bless, jobs)
+        }
         Task::Stability { quick, report, sweep } => stability(quick, report, sweep),
         Task::Bench { modules: true, .. } => modules_overhead(),
         Task::Bench { consistency: true, .. } => consistency_share(),

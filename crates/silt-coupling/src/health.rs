@@ -1,5 +1,6 @@
 //! Health checks after each step: a run that goes unstable stops with a diagnosis.
 
+use crate::krylov::MIN_COLUMNS;
 use crate::outflow::Bounds;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -185,7 +186,7 @@ impl StepStats {
     ) {
         let Figures { particle_volume, n0, gravity, bounds } = figures;
         partials.resize(columns.len(), StepStats::default());
-        partials.par_iter_mut().zip(columns).for_each(|(out, c)| {
+        partials.par_iter_mut().zip(columns).with_min_len(MIN_COLUMNS).for_each(|(out, c)| {
             let mut s = StepStats::default();
             for &i in order.column(c) {
                 let i = i as usize;

@@ -16,6 +16,16 @@ use silt_particles::CellOrder;
 /// Rows per block of the pair cache and per fixed chunk of the reductions.
 const ROWS: usize = 256;
 
+/// Entries per rayon work item of the vector and elementwise updates: an update of a few thousand entries takes
+/// microseconds, less than waking another thread for it, and the conjugate gradient runs
+/// several per iteration (a film of 900 particles took longer on two threads than on one).
+pub(crate) const MIN_ENTRIES: usize = 4096;
+
+/// Blocks of [`ROWS`] per work item of the product and cell columns per work item of the
+/// ordered sums, for the same reason.
+const MIN_BLOCKS: usize = 4;
+pub(crate) const MIN_COLUMNS: usize = 32;
+
 /// An unknown of the solve: one value per row, with `N` (1 or 2) independent components.
 pub(crate) trait Unknown: Copy + Default + Send + Sync {
     /// Number of independent components (at most 2).
@@ -157,7 +167,12 @@ impl<T: Unknown> BlockedCg<T> {
     /// couplings: a system whose diagonal changes from one solve to the next (a Newton
     /// iteration) walks the neighbours once.
     pub(crate) fn reset_diagonal(&mut self, row: impl Fn(usize) -> (Real, T) + Sync) {
-        self.diag.par_iter_mut().zip(self.rhs.par_iter_mut()).enumerate().for_each(|(i, (d, b))| (*d, *b) = row(i));
+        self.diag
+            .par_iter_mut()
+            .zip(self.rhs.par_iter_mut())
+            .enumerate()
+            .with_min_len(MIN_ENTRIES)
+            .for_each(|(i, (d, b))| (*d, *b) = row(i));
     }
 
     /// Solves the assembled system for `x` (in: the first guess) to a relative residual
@@ -195,8 +210,14 @@ impl<T: Unknown> BlockedCg<T> {
             split.refresh_values(x);
         }
         apply(x, q, diag);
-        r.par_iter_mut().zip(rhs.par_iter().zip(q.par_iter())).for_each(|(r, (b, q))| *r = b.minus(*q));
-        z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r.divided(*d));
+        r.par_iter_mut()
+            .zip(rhs.par_iter().zip(q.par_iter()))
+            .with_min_len(MIN_ENTRIES)
+            .for_each(|(r, (b, q))| *r = b.minus(*q));
+        z.par_iter_mut()
+            .zip(r.par_iter().zip(diag.par_iter()))
+            .with_min_len(MIN_ENTRIES)
+            .for_each(|(z, (r, d))| *z = r.divided(*d));
         p.copy_from_slice(z);
         let (norms, mut rz) = dots(rhs, rhs, r, z, &mut split);
         let target = norms.map(|b| tolerance * tolerance * b.max(Real::MIN_POSITIVE));
@@ -213,16 +234,28 @@ impl<T: Unknown> BlockedCg<T> {
             apply(p, q, diag);
             let (pq, _) = dots(p, q, p, q, &mut split);
             let alpha = [0, 1].map(|m| if pq[m] > 0.0 { rz[m] / pq[m] } else { 0.0 });
-            x.par_iter_mut().zip(p.par_iter()).for_each(|(x, p)| *x = x.plus_scaled(alpha, *p));
-            r.par_iter_mut().zip(q.par_iter()).for_each(|(r, q)| *r = r.plus_scaled(alpha.map(|a| -a), *q));
-            z.par_iter_mut().zip(r.par_iter().zip(diag.par_iter())).for_each(|(z, (r, d))| *z = r.divided(*d));
+            x.par_iter_mut()
+                .zip(p.par_iter())
+                .with_min_len(MIN_ENTRIES)
+                .for_each(|(x, p)| *x = x.plus_scaled(alpha, *p));
+            r.par_iter_mut()
+                .zip(q.par_iter())
+                .with_min_len(MIN_ENTRIES)
+                .for_each(|(r, q)| *r = r.plus_scaled(alpha.map(|a| -a), *q));
+            z.par_iter_mut()
+                .zip(r.par_iter().zip(diag.par_iter()))
+                .with_min_len(MIN_ENTRIES)
+                .for_each(|(z, (r, d))| *z = r.divided(*d));
             let (rr, rz_new) = dots(r, r, r, z, &mut split);
             if converged(rr) {
                 break;
             }
             let beta = [0, 1].map(|m| if rz[m] > 0.0 { rz_new[m] / rz[m] } else { 0.0 });
             rz = rz_new;
-            p.par_iter_mut().zip(z.par_iter()).for_each(|(p, z)| *p = z.plus_scaled(beta, *p));
+            p.par_iter_mut()
+                .zip(z.par_iter())
+                .with_min_len(MIN_ENTRIES)
+                .for_each(|(p, z)| *p = z.plus_scaled(beta, *p));
         }
         iterations
     }
@@ -239,7 +272,7 @@ fn column_dots<T: Unknown>(
     [a, b, c, d]: [&[T]; 4],
 ) -> ([Real; 2], [Real; 2]) {
     partial.resize(columns.len(), [0.0; 4]);
-    partial.par_iter_mut().zip(columns).for_each(|(out, k)| {
+    partial.par_iter_mut().zip(columns).with_min_len(MIN_COLUMNS).for_each(|(out, k)| {
         let mut acc = [0.0; 4];
         for &i in order.column(k) {
             let i = i as usize;
@@ -263,7 +296,7 @@ fn column_dots<T: Unknown>(
 
 /// `out = (D − C) x` over the cached blocks.
 fn multiply<T: Unknown>(blocks: &[Block], diag: &[Real], x: &[T], out: &mut [T]) {
-    out.par_chunks_mut(ROWS).enumerate().for_each(|(b, out)| {
+    out.par_chunks_mut(ROWS).enumerate().with_min_len(MIN_BLOCKS).for_each(|(b, out)| {
         let block = &blocks[b];
         for (k, o) in out.iter_mut().enumerate() {
             let i = b * ROWS + k;
@@ -281,7 +314,7 @@ fn multiply<T: Unknown>(blocks: &[Block], diag: &[Real], x: &[T], out: &mut [T])
 /// thread count and the store's order.
 pub(crate) fn ordered_sum(order: CellOrder<'_>, partial: &mut Vec<Real>, term: impl Fn(usize) -> Real + Sync) -> Real {
     partial.resize(order.n_columns(), 0.0);
-    partial.par_iter_mut().enumerate().for_each(|(k, out)| {
+    partial.par_iter_mut().enumerate().with_min_len(MIN_COLUMNS).for_each(|(k, out)| {
         *out = order.column(k).iter().map(|&i| term(i as usize)).sum();
     });
     partial.iter().sum()

@@ -39,7 +39,7 @@
 //! of underwater granular avalanches. J. Fluid Mech. 633, 115–135. Boyer, F., Guazzelli, É. &
 //! Pouliquen, O. (2011). Unifying suspension and granular rheology. Phys. Rev. Lett. 107, 188301.
 
-use crate::krylov::{BlockedCg, ordered_sum};
+use crate::krylov::{BlockedCg, MIN_ENTRIES, ordered_sum};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::Real;
@@ -336,11 +336,13 @@ impl PoreSolver {
                 pore_pressure
                     .par_iter_mut()
                     .zip(current.par_iter().zip(d.par_iter()))
+                    .with_min_len(MIN_ENTRIES)
                     .for_each(|(p, (q, d))| *p = q + step * d);
             }
             let (change, size) = pore_pressure
                 .par_iter()
                 .zip(self.previous.par_iter())
+                .with_min_len(MIN_ENTRIES)
                 .map(|(p, q)| ((p - q).abs(), p.abs()))
                 .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
             if change <= NEWTON_TOLERANCE * size.max(1.0) {

@@ -6,7 +6,7 @@
 //! of sand at rest needs caps of 10³–10⁴ Pa·s, a thousand times the cost. Taken implicitly the
 //! term is unconditionally stable and the cap costs only solver iterations.
 
-use crate::krylov::BlockedCg;
+use crate::krylov::{BlockedCg, MIN_ENTRIES};
 use crate::split::Split;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -180,7 +180,10 @@ impl ImplicitViscosity {
             local_factor.resize(n, 0.0);
             silt_operators::local_lambda(s, &mut local_factor);
             let lattice_lambda = s.reference.lambda;
-            local_factor.par_iter_mut().for_each(|l| *l = if *l > 0.0 { lattice_lambda / *l } else { 1.0 });
+            local_factor
+                .par_iter_mut()
+                .with_min_len(MIN_ENTRIES)
+                .for_each(|l| *l = if *l > 0.0 { lattice_lambda / *l } else { 1.0 });
         }
         let local = (!local_factor.is_empty()).then_some(local_factor.as_slice());
         let pairs_per_row =

@@ -277,7 +277,7 @@ impl NeighbourSearch {
         let n = positions.len();
         self.cell_of.resize(n, 0);
         let grid = self.grid;
-        self.cell_of.par_iter_mut().zip(positions.par_iter()).for_each(|(c, &x)| {
+        self.cell_of.par_iter_mut().zip(positions.par_iter()).with_min_len(4096).for_each(|(c, &x)| {
             let (cx, cy) = grid.cell_coords(x);
             *c = (cx * grid.n_cells_y + cy) as u32;
         });

@@ -443,6 +443,15 @@ fn relative_residual(a: &SparseColMat<usize, Real>, x: &Col<Real>, b: &Col<Real>
 /// Rows per block of the pair cache and per parallel task of the row loops.
 const ROWS_PER_BLOCK: usize = 256;
 
+/// Blocks per rayon work item of the solver's products, and cell columns per work item of its
+/// ordered sums: a small system's product takes microseconds, less than waking another thread
+/// for it, and each iteration runs several.
+const MIN_BLOCKS: usize = 4;
+const MIN_COLUMNS: usize = 32;
+
+/// Entries per rayon work item of the solver's vector updates, for the same reason.
+const MIN_ENTRIES: usize = 4096;
+
 /// The rows a consistent solve sums over and how: the particles of `order` column by column,
 /// each column's in its canonical order, the columns in order (from zero, one after the other),
 /// over this process's own columns and then, on a split run, over every process's. A sum, and
@@ -465,16 +474,18 @@ impl<'a, 's> Rows<'a, 's> {
     fn sums<const W: usize>(&mut self, partial: &mut Vec<Real>, term: impl Fn(usize) -> [Real; W] + Sync) -> [Real; W] {
         let order = self.order;
         partial.resize(self.columns.len() * W, 0.0);
-        partial.par_chunks_mut(W).zip(self.columns.clone().into_par_iter()).for_each(|(out, c)| {
-            let mut acc = [0.0; W];
-            for &i in order.column(c) {
-                let t = term(i as usize);
-                for (a, t) in acc.iter_mut().zip(t) {
-                    *a += t;
+        partial.par_chunks_mut(W).zip(self.columns.clone().into_par_iter()).with_min_len(MIN_COLUMNS).for_each(
+            |(out, c)| {
+                let mut acc = [0.0; W];
+                for &i in order.column(c) {
+                    let t = term(i as usize);
+                    for (a, t) in acc.iter_mut().zip(t) {
+                        *a += t;
+                    }
                 }
-            }
-            out.copy_from_slice(&acc);
-        });
+                out.copy_from_slice(&acc);
+            },
+        );
         let mut sums = [0.0; W];
         match self.spread.as_deref_mut() {
             Some(spread) => spread.column_sums(partial, W, &mut sums),
@@ -496,6 +507,7 @@ impl<'a, 's> Rows<'a, 's> {
             .columns
             .clone()
             .into_par_iter()
+            .with_min_len(MIN_COLUMNS)
             .map(|c| order.column(c).iter().map(|&i| term(i as usize)).fold(Real::INFINITY, Real::min))
             .reduce(|| Real::INFINITY, Real::min);
         match self.spread.as_deref_mut() {
@@ -735,14 +747,16 @@ impl MatrixFree {
     #[inline(always)]
     fn each_row<T: Send>(&self, out: &mut [T], f: impl Fn(usize, &[Pair], &[Pair], &mut T) + Sync) {
         let n_blocks = out.len().div_ceil(ROWS_PER_BLOCK);
-        out.par_chunks_mut(ROWS_PER_BLOCK).zip(self.blocks[..n_blocks].par_iter()).enumerate().for_each(
-            |(b, (chunk, block))| {
+        out.par_chunks_mut(ROWS_PER_BLOCK)
+            .zip(self.blocks[..n_blocks].par_iter())
+            .enumerate()
+            .with_min_len(MIN_BLOCKS)
+            .for_each(|(b, (chunk, block))| {
                 for (k, o) in chunk.iter_mut().enumerate() {
                     let (movable, dummies) = block.row(k);
                     f(b * ROWS_PER_BLOCK + k, movable, dummies, o);
                 }
-            },
-        );
+            });
     }
 
     /// Caches the pairs inside r_e and the Jacobi diagonal `W_i |Σ_j g_ij|² + Σ_j W_j |g_ij|²`
@@ -962,6 +976,7 @@ impl MatrixFree {
             .zip(direction.par_chunks_mut(ROWS_PER_BLOCK))
             .zip(self.blocks[..n_blocks].par_iter())
             .enumerate()
+            .with_min_len(MIN_BLOCKS)
             .for_each(|(b, (((p_block, error_block), d_block), block))| {
                 let rows = p_block.iter_mut().zip(error_block.iter_mut()).zip(d_block.iter_mut());
                 for (r, ((p, error), d)) in rows.enumerate() {
@@ -1031,7 +1046,7 @@ impl SemiImplicit {
         let mut applied = std::mem::take(&mut mf.displacement);
         if let Some(gradient) = input.applied_gradient {
             applied.resize(n, Vec2::zeros());
-            applied.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(i, out)| {
+            applied.par_iter_mut().enumerate().with_min_len(MIN_ENTRIES).for_each(|(i, out)| {
                 *out = if input.kind[i] == Kind::Fluid { gradient[i] / input.rest_density[i] } else { Vec2::zeros() };
             });
         }
@@ -1125,7 +1140,7 @@ impl MatrixFree {
             v.resize(n, 0.0);
         }
         in_set.resize(n, false);
-        let b = ROWS_PER_BLOCK;
+        let b = MIN_ENTRIES;
         // (summed |r|, r·z) over the set.
         let measure = |rows: &mut Rows<'_, '_>, partial: &mut Vec<Real>, r: &[Real], z: &[Real], in_set: &[bool]| {
             rows.sums(partial, |k| if in_set[k] { [r[k].abs(), r[k] * z[k]] } else { [0.0; 2] })
@@ -1218,12 +1233,12 @@ impl MatrixFree {
             .par_iter_mut()
             .zip(v.par_iter())
             .zip(scale.par_iter())
-            .with_min_len(ROWS_PER_BLOCK)
+            .with_min_len(MIN_ENTRIES)
             .for_each(|((t, v), s)| *t = if *s > 0.0 { v / s } else { 0.0 });
         rows.refresh(scratch);
         let active = std::mem::take(&mut self.active);
         self.product(input, scratch, &active, out);
-        out.par_iter_mut().zip(scale.par_iter()).with_min_len(ROWS_PER_BLOCK).for_each(|(o, s)| {
+        out.par_iter_mut().zip(scale.par_iter()).with_min_len(MIN_ENTRIES).for_each(|(o, s)| {
             if *s > 0.0 {
                 *o /= s;
             }
@@ -1246,7 +1261,7 @@ impl MatrixFree {
         let active = std::mem::take(&mut self.active);
         self.product(input, pressure, &active, q);
         let (rhs, scale) = (&self.rhs, &self.scale);
-        g.par_iter_mut().enumerate().with_min_len(ROWS_PER_BLOCK).for_each(|(k, g)| {
+        g.par_iter_mut().enumerate().with_min_len(MIN_ENTRIES).for_each(|(k, g)| {
             *g = if active[k] { (q[k] - rhs[k]) / scale[k] } else { 0.0 };
         });
         self.active = active;
@@ -1273,7 +1288,7 @@ impl MatrixFree {
         const PROPORTION: Real = 1.0;
         const PROJECTED_STEP: Real = 0.5;
         let n = input.kind.len();
-        let b = ROWS_PER_BLOCK;
+        let b = MIN_ENTRIES;
         let [mut g, mut scratch, mut direction, mut q] = std::mem::take(&mut self.cg);
         let mut partial = std::mem::take(&mut self.partial);
         for v in [&mut g, &mut scratch, &mut direction, &mut q] {
@@ -1393,14 +1408,14 @@ impl MatrixFree {
 /// `y −= step · direction` in the scaled unknowns y = S p (kept ≥ 0 against round-off) and the
 /// gradient's matching change `g −= step · q`, q being Ã applied to the direction.
 fn step_along(pressure: &mut [Real], direction: &[Real], scale: &[Real], g: &mut [Real], q: &[Real], step: Real) {
-    pressure.par_iter_mut().zip(direction.par_iter()).zip(scale.par_iter()).with_min_len(ROWS_PER_BLOCK).for_each(
+    pressure.par_iter_mut().zip(direction.par_iter()).zip(scale.par_iter()).with_min_len(MIN_ENTRIES).for_each(
         |((x, &d), &s)| {
             if s > 0.0 {
                 *x = (*x - step * d / s).max(0.0);
             }
         },
     );
-    g.par_iter_mut().zip(q.par_iter()).with_min_len(ROWS_PER_BLOCK).for_each(|(g, &q)| *g -= step * q);
+    g.par_iter_mut().zip(q.par_iter()).with_min_len(MIN_ENTRIES).for_each(|(g, &q)| *g -= step * q);
 }
 
 impl SemiImplicit {

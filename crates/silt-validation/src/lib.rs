@@ -565,6 +565,7 @@ fn finish_record(
         n_fluid: last.1,
         n_steps: cost.steps.get(),
         wall_seconds: cost.wall_seconds.get(),
+        threads: rayon::current_num_threads(),
         simulated_time: summary.map_or(last.2, |s| s.simulated_time),
         metrics: values,
         tolerances,

@@ -39,6 +39,9 @@ pub struct Record {
     pub n_steps: u64,
     /// Wall-clock seconds of the run.
     pub wall_seconds: f64,
+    /// Threads the run had (its rayon pool; 0 where it did not run).
+    #[serde(default)]
+    pub threads: usize,
     /// Simulated time reached [s].
     pub simulated_time: f64,
     /// Metric values by name.
@@ -160,6 +163,7 @@ impl Record {
             n_fluid: 0,
             n_steps: 0,
             wall_seconds: 0.0,
+            threads: 0,
             simulated_time: 0.0,
             metrics: BTreeMap::new(),
             tolerances: spec.tolerances_for(method),
@@ -442,8 +446,8 @@ fn write_charts(dir: &Path, records: &[Record]) -> std::io::Result<String> {
     Ok(md)
 }
 
-/// The machine the report was made on: CPU model, cores, threads used, OS.
-fn machine() -> String {
+/// The machine the report was made on: CPU model, cores, the threads each run had, OS.
+fn machine(records: &[Record]) -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|s| {
@@ -454,12 +458,17 @@ fn machine() -> String {
         })
         .unwrap_or_else(|| "unknown CPU".into());
     let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
-    format!(
-        "{cpu}, {cores} cores available, {} rayon threads, {} {}",
-        rayon::current_num_threads(),
-        std::env::consts::OS,
-        std::env::consts::ARCH
-    )
+    let mut threads: Vec<usize> = records.iter().map(|r| r.threads).filter(|&t| t > 0).collect();
+    threads.sort_unstable();
+    threads.dedup();
+    let threads = match threads.as_slice() {
+        [] => format!("{} rayon threads", rayon::current_num_threads()),
+        [one] => format!("{one} rayon thread{} per run", if *one == 1 { "" } else { "s" }),
+        several => {
+            format!("{} rayon threads per run", several.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(" or "))
+        }
+    };
+    format!("{cpu}, {cores} cores available, {threads}, {} {}", std::env::consts::OS, std::env::consts::ARCH)
 }
 
 /// For each case run with more than one method: its metrics side by side.
@@ -575,7 +584,7 @@ pub fn write_reports(dir: &Path, records: &[Record]) -> std::io::Result<()> {
         md,
         "Machine: {}. Wall times are of this machine and thread count; other codes' points \
          (where shown) were measured on one thread of a machine of the same kind.\n",
-        machine()
+        machine(records)
     );
     let _ = writeln!(md, "| case | method | l0 [m] | particles | steps | wall [s] | status | passed |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
@@ -701,6 +710,7 @@ mod summary_tests {
             n_fluid: 10,
             n_steps: 1,
             wall_seconds: 0.0,
+            threads: 1,
             simulated_time: 1.0,
             metrics,
             tolerances,

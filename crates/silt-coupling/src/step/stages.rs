@@ -2,7 +2,7 @@
 //! optional physics a scene switches on ([`Modules`]): each optional stage is built once from
 //! the parameters, and a stage the scene did not switch on returns at once.
 
-use super::{MIN_ROWS, Simulation};
+use super::{MIN_ENTRIES, MIN_ROWS, Simulation};
 use crate::config::{Params, Phase, PressureSplitting, SetupError, ShiftingSettings};
 use crate::friction::{FrictionPressure, FrictionScratch, friction_pressure};
 use crate::health::{Divergence, DivergenceReason, Figures, StepStats};
@@ -461,9 +461,15 @@ impl Simulation {
             // of a step agree (with p_e^k here, a lag of one step, the loose run's front moved
             // with the step size).
             let p = &self.particles;
-            friction.scratch.pressure.par_iter_mut().zip(p.pore_pressure.par_iter()).for_each(|(f, pe)| {
-                *f = (*f - pe).max(0.0);
-            });
+            friction
+                .scratch
+                .pressure
+                .par_iter_mut()
+                .zip(p.pore_pressure.par_iter())
+                .with_min_len(MIN_ENTRIES)
+                .for_each(|(f, pe)| {
+                    *f = (*f - pe).max(0.0);
+                });
         }
         let (phases, turbulence, l0) = (&self.phases, stage.turbulence, self.params.reference.particle_spacing);
         let p = &mut self.particles;
@@ -514,6 +520,7 @@ impl Simulation {
                     .strain_rate
                     .par_iter()
                     .zip(p.density.par_iter())
+                    .with_min_len(MIN_ENTRIES)
                     .map(|(e, rho)| rho * t.eddy_viscosity(e.norm(), l0)),
             );
         }
@@ -543,11 +550,11 @@ impl Simulation {
         let (sediment, old) = (&pore.sediment, &pore.old_fraction);
         // The relaxation's coefficient a = (1 − e^{−φ γ̇ K Δt}) / (φ Δt) of each particle.
         pore.relaxation_rate.clear();
-        pore.relaxation_rate.par_extend(old.par_iter().zip(strain_rate.par_iter()).enumerate().map(
-            |(i, (&phi, e))| {
+        pore.relaxation_rate.par_extend(
+            old.par_iter().zip(strain_rate.par_iter()).enumerate().with_min_len(MIN_ENTRIES).map(|(i, (&phi, e))| {
                 if sediment[i] { s.relaxation_coefficient(phi, 2.0 * e.norm(), dt) } else { 0.0 }
-            },
-        ));
+            }),
+        );
         // Particle i's shear number at effective pressure p' (its law's, at its strain rate).
         let phases = &self.phases;
         let shear_number = |i: usize, effective: Real| {
@@ -622,7 +629,7 @@ impl Simulation {
             viscous_minus_pressure_gradient(&self.stencil(), &fields, &mut force, &mut grad);
             self.scratch.gradient = grad;
         } else if !explicit {
-            force.par_iter_mut().for_each(|f| *f = Vec2::zeros());
+            force.par_iter_mut().with_min_len(MIN_ENTRIES).for_each(|f| *f = Vec2::zeros());
         } else {
             viscous_term_weighted(
                 &self.stencil(),
@@ -637,7 +644,11 @@ impl Simulation {
             let mut grad = std::mem::take(&mut self.scratch.gradient);
             grad.resize(n, Vec2::zeros());
             self.pressure_gradient(&mut grad);
-            force.par_iter_mut().zip(grad.par_iter()).for_each(|(f, g)| *f -= g * predictor_share);
+            force
+                .par_iter_mut()
+                .zip(grad.par_iter())
+                .with_min_len(MIN_ENTRIES)
+                .for_each(|(f, g)| *f -= g * predictor_share);
             self.scratch.gradient = grad;
         }
         let iterations = match self.modules.implicit_viscosity.take() {
@@ -943,7 +954,7 @@ impl Simulation {
         self.wrap_periodic();
         // Largest and mean over the fluid, in fixed chunks (the same at any thread count).
         let fluid = self.particles.count(Kind::Fluid).max(1) as Real;
-        let largest = shifts.par_iter().map(|s| s.0.norm()).reduce(|| 0.0, Real::max);
+        let largest = shifts.par_iter().with_min_len(MIN_ENTRIES).map(|s| s.0.norm()).reduce(|| 0.0, Real::max);
         let mut partials = std::mem::take(&mut stage.partials);
         partials.clear();
         partials.extend(shifts.chunks(4096).map(|c| c.iter().map(|s| s.0.norm()).sum::<Real>()));

@@ -95,7 +95,9 @@ pub(crate) fn level_at(levels: &[Real], x: Real, x_min: Real, bin: Real) -> Real
     left.max(right)
 }
 
-/// Fills `scratch.pressure` for every particle (meaningful for fluid particles);
+/// Fills `scratch.pressure` for every particle: for those that `reads(i)` (the fluid particles
+/// of a phase whose law takes a pressure) the reconstruction below, for the others their own
+/// pressure, so that a water body beside the sediment costs one scan of its neighbour lists;
 /// `pore_unit_weight` is ρ_w |g_y| of the pore fluid [Pa/m], `x_range` the domain's x extent;
 /// `source` the particles that carry pressure in the momentum equation's gradient and
 /// `compression` its compression weight's number density, if any.
@@ -117,6 +119,7 @@ pub(crate) fn friction_pressure<W: Weight>(
     compression: Option<&[Real]>,
     kind: &[Kind],
     phase_of: impl Fn(usize) -> u16 + Sync,
+    reads: impl Fn(usize) -> bool + Sync,
     choice: FrictionPressure,
     pore_unit_weight: Real,
     x_range: (Real, Real),
@@ -149,7 +152,9 @@ pub(crate) fn friction_pressure<W: Weight>(
         |(i, (out, virial))| {
             *out = Vec2::zeros();
             *virial = pressure[i];
-            if !full(i) {
+            // Only the particles a reading particle reconstructs from (its candidate neighbours
+            // hold every one within the kernel) need their gradient and virial.
+            if !full(i) || !(reads(i) || stencil.neighbours.of(i).iter().any(|&j| reads(j as usize))) {
                 return;
             }
             let (mut mxx, mut mxy, mut myy, mut g) = (0.0, 0.0, 0.0, Vec2::zeros());
@@ -187,7 +192,7 @@ pub(crate) fn friction_pressure<W: Weight>(
     let self_weight = stencil.weight.weight(l0);
     scratch.pressure.resize(n, 0.0);
     scratch.pressure.par_iter_mut().enumerate().with_min_len(512).for_each(|(i, out)| {
-        if kind[i] != Kind::Fluid {
+        if kind[i] != Kind::Fluid || !reads(i) {
             *out = pressure[i];
             return;
         }
@@ -293,6 +298,7 @@ mod tests {
             None,
             &kind,
             |i| phase[i],
+            |_| true,
             choice,
             RHO_W * G,
             (0.0, 1.0),
@@ -405,6 +411,7 @@ mod tests {
                 None,
                 &kind,
                 |_| 0,
+                |_| true,
                 FrictionPressure::Total,
                 0.0,
                 unused,

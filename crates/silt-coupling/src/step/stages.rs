@@ -91,6 +91,8 @@ struct FrictionStage {
     choice: FrictionPressure,
     /// ρ_pore |g_y| of the pore fluid for the submerged form [Pa/m] (0 for the total pressure).
     pore_unit_weight: Real,
+    /// Per phase, whether its law reads a pressure: only those particles' reconstruction is made.
+    reads_pressure: Vec<bool>,
     scratch: FrictionScratch,
 }
 
@@ -198,6 +200,7 @@ impl Modules {
             Some(FrictionStage {
                 choice: params.friction_pressure,
                 pore_unit_weight,
+                reads_pressure: phases.iter().map(|ph| ph.material.needs_pressure()).collect(),
                 scratch: FrictionScratch::default(),
             })
         } else {
@@ -438,16 +441,18 @@ impl Simulation {
             None => strain_rate_corrected(&self.stencil(), &self.scratch.shear_velocity, &mut stage.strain_rate),
         }
         if let Some(friction) = &mut stage.friction {
-            let phase = &self.particles.phase;
+            let (phase, kind) = (&self.particles.phase, &self.particles.kind);
             let compression = self.compression();
+            let reads_pressure = &friction.reads_pressure;
             friction_pressure(
                 &self.stencil(),
                 &self.particles.pressure,
                 &self.particles.number_density,
                 &self.scratch.source,
                 compression,
-                &self.particles.kind,
+                kind,
                 |i| phase[i].0,
+                |i| kind[i] == Kind::Fluid && reads_pressure[phase[i].0 as usize],
                 friction.choice,
                 friction.pore_unit_weight,
                 (self.params.domain.0.x, self.params.domain.1.x),

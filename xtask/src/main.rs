@@ -237,6 +237,8 @@ fn run_cases(
     use std::sync::Mutex;
     use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     let quick = if options.quick { " (quick)" } else { "" };
+    // Fewer cases than jobs: the cases' pools share the threads the idle jobs would have had.
+    let jobs = jobs.min(names.len()).max(1);
     let threads = (rayon::current_num_threads() / jobs).max(1);
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
@@ -276,7 +278,7 @@ fn run_cases(
         worker();
     } else {
         std::thread::scope(|scope| {
-            for _ in 0..jobs.min(names.len()) {
+            for _ in 0..jobs {
                 scope.spawn(worker);
             }
         });

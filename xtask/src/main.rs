@@ -171,8 +171,9 @@ fn validate(
     } else {
         cases
     };
-    // One job per thread of the global pool: RAYON_NUM_THREADS bounds the whole validation.
-    let jobs = jobs.unwrap_or_else(rayon::current_num_threads).max(1);
+    // One job per thread of the global pool (RAYON_NUM_THREADS bounds the whole validation), and
+    // no more jobs than cases: a single case keeps its progress bar and every thread.
+    let jobs = jobs.unwrap_or_else(rayon::current_num_threads).min(names.len()).max(1);
     let options = ValidateOptions {
         root: root.clone(),
         quick,

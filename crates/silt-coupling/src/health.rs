@@ -1,11 +1,10 @@
 //! Health checks after each step: a run that goes unstable stops with a diagnosis.
 
-use crate::krylov::MIN_COLUMNS;
 use crate::outflow::Bounds;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
-use silt_particles::{CellOrder, Kind, ParticleId, Particles};
+use silt_particles::{CellOrder, Kind, MIN_COLUMNS_PER_TASK, ParticleId, Particles};
 
 /// Limits beyond which a run is declared diverged.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -186,7 +185,7 @@ impl StepStats {
     ) {
         let Figures { particle_volume, n0, gravity, bounds } = figures;
         partials.resize(columns.len(), StepStats::default());
-        partials.par_iter_mut().zip(columns).with_min_len(MIN_COLUMNS).for_each(|(out, c)| {
+        partials.par_iter_mut().zip(columns).with_min_len(MIN_COLUMNS_PER_TASK).for_each(|(out, c)| {
             let mut s = StepStats::default();
             for &i in order.column(c) {
                 let i = i as usize;

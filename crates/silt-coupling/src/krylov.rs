@@ -11,20 +11,15 @@
 use crate::split::Split;
 use rayon::prelude::*;
 use silt_math::{Real, Vec2};
-use silt_particles::CellOrder;
+use silt_particles::{CellOrder, MIN_COLUMNS_PER_TASK as MIN_COLUMNS, MIN_ENTRIES_PER_TASK as MIN_ENTRIES};
 
 /// Rows per block of the pair cache and per fixed chunk of the reductions.
 const ROWS: usize = 256;
 
-/// Entries per rayon work item of the vector and elementwise updates: an update of a few thousand entries takes
-/// microseconds, less than waking another thread for it, and the conjugate gradient runs
-/// several per iteration (a film of 900 particles took longer on two threads than on one).
-pub(crate) const MIN_ENTRIES: usize = 4096;
-
-/// Blocks of [`ROWS`] per work item of the product and cell columns per work item of the
-/// ordered sums, for the same reason.
+/// Blocks of [`ROWS`] per rayon work item of the product: a small system's product takes
+/// microseconds, less than waking another thread for it (see
+/// [`silt_particles::MIN_ENTRIES_PER_TASK`]).
 const MIN_BLOCKS: usize = 4;
-pub(crate) const MIN_COLUMNS: usize = 32;
 
 /// An unknown of the solve: one value per row, with `N` (1 or 2) independent components.
 pub(crate) trait Unknown: Copy + Default + Send + Sync {

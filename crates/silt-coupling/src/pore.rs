@@ -39,12 +39,12 @@
 //! of underwater granular avalanches. J. Fluid Mech. 633, 115–135. Boyer, F., Guazzelli, É. &
 //! Pouliquen, O. (2011). Unifying suspension and granular rheology. Phys. Rev. Lett. 107, 188301.
 
-use crate::krylov::{BlockedCg, MIN_ENTRIES, ordered_sum};
+use crate::krylov::{BlockedCg, ordered_sum};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::Real;
 use silt_operators::{Stencil, Weight};
-use silt_particles::CellOrder;
+use silt_particles::{CellOrder, MIN_ENTRIES_PER_TASK as MIN_ENTRIES};
 
 /// The pore-pressure and dilatancy module's parameters, as the coupling layer runs them.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -21,7 +21,6 @@ use stages::Modules;
 
 /// Rows per rayon work item in the per-particle updates.
 const MIN_ROWS: usize = 512;
-use crate::krylov::MIN_ENTRIES;
 
 /// Figures of one step, for diagnostics.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]

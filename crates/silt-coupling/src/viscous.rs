@@ -6,13 +6,13 @@
 //! of sand at rest needs caps of 10³–10⁴ Pa·s, a thousand times the cost. Taken implicitly the
 //! term is unconditionally stable and the cap costs only solver iterations.
 
-use crate::krylov::{BlockedCg, MIN_ENTRIES};
+use crate::krylov::BlockedCg;
 use crate::split::Split;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::{Real, Vec2};
 use silt_operators::{Stencil, Weight, compression_factor};
-use silt_particles::CellOrder;
+use silt_particles::{CellOrder, MIN_ENTRIES_PER_TASK as MIN_ENTRIES};
 
 /// How the viscous term of the prediction is integrated.
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]

@@ -24,3 +24,13 @@ pub use neighbours::{
 pub use store::{
     BodyId, Kind, NewParticle, ParticleId, Particles, PhaseId, RecordError, SnapshotMismatch, StepSnapshot,
 };
+
+/// Entries per rayon work item of an elementwise loop over the particles (no neighbour loop:
+/// a vector update of a solver, a field copied or scaled). A few thousand take microseconds,
+/// less than waking another thread for them, and a small system's solver iterations are mostly
+/// such updates (a Bingham film of 920 particles ran slower on two threads than on one).
+pub const MIN_ENTRIES_PER_TASK: usize = 4096;
+
+/// Cell columns per rayon work item of a sum taken column by column of a [`CellOrder`], for the
+/// same reason.
+pub const MIN_COLUMNS_PER_TASK: usize = 32;

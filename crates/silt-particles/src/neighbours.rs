@@ -277,10 +277,12 @@ impl NeighbourSearch {
         let n = positions.len();
         self.cell_of.resize(n, 0);
         let grid = self.grid;
-        self.cell_of.par_iter_mut().zip(positions.par_iter()).with_min_len(4096).for_each(|(c, &x)| {
-            let (cx, cy) = grid.cell_coords(x);
-            *c = (cx * grid.n_cells_y + cy) as u32;
-        });
+        self.cell_of.par_iter_mut().zip(positions.par_iter()).with_min_len(crate::MIN_ENTRIES_PER_TASK).for_each(
+            |(c, &x)| {
+                let (cx, cy) = grid.cell_coords(x);
+                *c = (cx * grid.n_cells_y + cy) as u32;
+            },
+        );
         let n_cells = grid.n_cells_x * grid.n_cells_y;
         self.cell_start.clear();
         self.cell_start.resize(n_cells + 1, 0);

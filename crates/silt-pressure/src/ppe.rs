@@ -14,7 +14,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use silt_math::{DIM_REAL, Real, Vec2};
 use silt_operators::{KernelWeight, Weight, divergence};
-use silt_particles::{CellOrder, Kind, disordered_pairs_per_row, reserve_for_rows, reserve_with_slack};
+use silt_particles::{
+    CellOrder, Kind, MIN_COLUMNS_PER_TASK as MIN_COLUMNS, MIN_ENTRIES_PER_TASK as MIN_ENTRIES,
+    disordered_pairs_per_row, reserve_for_rows, reserve_with_slack,
+};
 use std::ops::Range;
 
 /// The linear solver of the pressure system.
@@ -443,14 +446,10 @@ fn relative_residual(a: &SparseColMat<usize, Real>, x: &Col<Real>, b: &Col<Real>
 /// Rows per block of the pair cache and per parallel task of the row loops.
 const ROWS_PER_BLOCK: usize = 256;
 
-/// Blocks per rayon work item of the solver's products, and cell columns per work item of its
-/// ordered sums: a small system's product takes microseconds, less than waking another thread
-/// for it, and each iteration runs several.
+/// Blocks per rayon work item of the solver's products: a small system's product takes
+/// microseconds, less than waking another thread for it, and each iteration runs several (see
+/// [`silt_particles::MIN_ENTRIES_PER_TASK`], the vector updates' and sums' counterparts).
 const MIN_BLOCKS: usize = 4;
-const MIN_COLUMNS: usize = 32;
-
-/// Entries per rayon work item of the solver's vector updates, for the same reason.
-const MIN_ENTRIES: usize = 4096;
 
 /// The rows a consistent solve sums over and how: the particles of `order` column by column,
 /// each column's in its canonical order, the columns in order (from zero, one after the other),

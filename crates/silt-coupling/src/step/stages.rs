@@ -2,7 +2,7 @@
 //! optional physics a scene switches on ([`Modules`]): each optional stage is built once from
 //! the parameters, and a stage the scene did not switch on returns at once.
 
-use super::{MIN_ENTRIES, MIN_ROWS, Simulation};
+use super::{MIN_ROWS, Simulation};
 use crate::config::{Params, Phase, PressureSplitting, SetupError, ShiftingSettings};
 use crate::friction::{FrictionPressure, FrictionScratch, friction_pressure};
 use crate::health::{Divergence, DivergenceReason, Figures, StepStats};
@@ -16,6 +16,7 @@ use silt_operators::{
     continuity_rate, gradient_conservative_rows, gradient_min, no_slip_velocity, number_density, pair_strain_rate,
     strain_rate_corrected, velocity_gradient_corrected, viscous_minus_pressure_gradient, viscous_term_weighted,
 };
+use silt_particles::MIN_ENTRIES_PER_TASK as MIN_ENTRIES;
 use silt_particles::{Kind, Particles};
 use silt_pressure::{
     BufferPressure, DensityEvolution, Policy, PredictedGeometry, PressureGradient, PressureInput, PressureReport,
